@@ -1,0 +1,1 @@
+"""Benchmarks: ``python -m benchmarks [--json] [NAME...]`` from the repository root."""

@@ -1,0 +1,1 @@
+"""Sub-commands of ``hil``; each module has ``add_parser`` and ``run``."""
