@@ -1,0 +1,535 @@
+"""The loop side of the recorder: pack each tick into shared memory, hand batches to a writer.
+
+The control loop calls :meth:`Recorder.log` once per topic per tick. That call packs the values
+with one precompiled :class:`struct.Struct` straight into a shared-memory ring buffer and returns;
+every ``handoff_period_s`` (of log time) it also tells the writer process, through a pipe, which
+byte range of the ring is ready. The writer process (:mod:`hil.recording.writer`) does all the
+MCAP work, compression and disk I/O, so nothing in the loop's process holds the GIL for it and
+nothing the disk does can stall the loop. When the ring is full (the writer is stuck for tens of
+seconds) records are dropped and counted, never waited for.
+
+Hand-off protocol (all offsets are *virtual*: they only grow, the ring position is ``v % size``):
+
+* ring record = ``<qII`` header (log time [ns], channel index, record length) + payload
+  (the CDR message of a topic, or an event's packed fields);
+* loop -> writer, notify pipe: ``<qq`` = ``(batch_start, batch_end)``; a batch never crosses
+  the end of the ring; ``(-1, dropped)`` asks the writer to finish the file;
+* writer -> loop, ack pipe: ``<q`` = the offset up to which the writer has copied records out;
+  the first ack (0) says the file is open and the writer ready.
+
+Both pipes are non-blocking on the loop side; a syscall happens once per batch, not per tick.
+"""
+
+from __future__ import annotations
+
+import mmap
+import os
+import pickle
+import select
+import struct
+import subprocess
+import sys
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from enum import IntEnum
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import hil
+from hil.errors import ConfigError, RunError
+from hil.recording.schema import CDR_LE_HEADER, RING_HEADER, TopicLayout, TopicSpec, validate_topics
+
+__all__ = ["Attachment", "LogLevel", "Recorder", "Topic"]
+
+NOTIFY = struct.Struct("<qq")
+ACK = struct.Struct("<q")
+CLOSE_MARK = -1
+# Event payload after the ring header: level, line, then the byte lengths of name, message, file.
+EVENT_HEAD = struct.Struct("<BIIII")
+EVENT_TEXT_LIMIT = 16 * 1024  # bytes kept of an event's message
+
+#: Metadata names the recorder writes itself (a caller's metadata may not use them).
+RECORDING_METADATA = "hil.recording"
+RECORDING_END_METADATA = "hil.recording.end"
+
+
+class LogLevel(IntEnum):
+    """Event severity, numbered as foxglove.Log's ``level``."""
+
+    DEBUG = 1
+    INFO = 2
+    WARNING = 3
+    ERROR = 4
+    FATAL = 5
+
+
+@dataclass(frozen=True)
+class Attachment:
+    """A file stored whole in the recording, e.g. the run's config.
+
+    Attributes
+    ----------
+    name : str
+        File name shown by Foxglove, e.g. ``config.yaml``.
+    media_type : str
+        MIME type, e.g. ``application/yaml``.
+    data : bytes
+        Content.
+    log_time_ns, create_time_ns : int
+        Times [ns since the Unix epoch]; 0 when writing means "the time the recording opened".
+    """
+
+    name: str
+    media_type: str
+    data: bytes
+    log_time_ns: int = 0
+    create_time_ns: int = 0
+
+
+class Topic:
+    """Handle of one declared per-tick topic: get it from :meth:`Recorder.topic`."""
+
+    __slots__ = ("name", "index", "layout", "size", "pack_into", "dropped")
+
+    def __init__(self, index: int, layout: TopicLayout):
+        self.name = layout.topic
+        self.index = index
+        self.layout = layout
+        packer = layout.record_struct
+        self.size = packer.size
+        self.pack_into = packer.pack_into
+        self.dropped = 0
+
+    def __repr__(self) -> str:
+        return f"Topic({self.name!r}, {len(self.layout.fields)} fields, {self.size} bytes)"
+
+
+class Recorder:
+    """Records declared per-tick topics and events to an MCAP file without stalling the loop.
+
+    Create it with :meth:`Recorder.open` (which starts the writer process), use it as a context
+    manager, call :meth:`log` every tick and :meth:`event` for rare happenings. Leaving the
+    ``with`` block, normally or by an exception, finalises the file.
+    """
+
+    def __init__(
+        self,
+        path: Path,
+        topics: list[Topic],
+        ring: mmap.mmap,
+        notify_fd: int,
+        ack_fd: int,
+        process: subprocess.Popen[bytes],
+        handoff_period_ns: int,
+        batch_bytes: int,
+    ):
+        self.path = path
+        self._topics = {t.name: t for t in topics}
+        self._event_index = len(topics)
+        self._ring = ring
+        self._ring_size = len(ring)
+        self._notify_fd = notify_fd
+        self._ack_fd = ack_fd
+        self._process = process
+        self._handoff_period_ns = handoff_period_ns
+        self._batch_bytes = batch_bytes
+        self._lap_base = 0  # virtual offset of ring byte 0 in the current lap
+        self._pos = 0  # ring position of the next record
+        self._limit = 0  # records may be written up to here before the next hand-off
+        self._batch_start = 0  # virtual offset where the batch not yet handed off starts
+        self._acked = 0  # virtual offset the writer has copied out up to
+        self._handoff_due_ns = -(2**63)  # forces a hand-off (and a limit) on the first record
+        self._dropped_events = 0
+        self._closed = False
+
+    # ------------------------------------------------------------------ opening
+    @classmethod
+    def open(
+        cls,
+        path: str | os.PathLike[str],
+        topics: Mapping[str, TopicSpec],
+        metadata: Mapping[str, Mapping[str, str]] | None = None,
+        attachments: Sequence[Attachment] = (),
+        *,
+        overwrite: bool = False,
+        chunk_period_s: float = 0.75,
+        handoff_period_s: float = 0.025,
+        ring_bytes: int = 16 * 1024 * 1024,
+        fsync: bool = True,
+        start_timeout_s: float = 30.0,
+    ) -> Recorder:
+        """Create the MCAP file, start its writer process and return the recorder.
+
+        Parameters
+        ----------
+        path : path-like
+            The ``.mcap`` file to create.
+        topics : mapping
+            Topic name -> ordered ``(field_name, type)`` pairs (see :mod:`hil.recording.schema`).
+        metadata : mapping, optional
+            Metadata records: name -> {key: value}, all strings.
+        attachments : sequence of Attachment
+            Files stored whole, e.g. the config.
+        overwrite : bool
+            Replace an existing file instead of refusing.
+        chunk_period_s : float
+            Longest time [s] between two flushes of the file to the OS (and fsyncs): the most
+            a crash of both processes can lose, plus ``handoff_period_s``. Must be < 1.
+        handoff_period_s : float
+            Batch period [s of log time] of the loop-to-writer hand-off: the most a kill of the
+            loop's process alone can lose.
+        ring_bytes : int
+            Shared ring buffer size [bytes]; at ~330 bytes/tick, 16 MiB is ~50 s of writer stall.
+        fsync : bool
+            fsync the file after each flush (survives power loss, not only process death).
+        start_timeout_s : float
+            How long [s] to wait for the writer process to open the file.
+
+        Raises
+        ------
+        ConfigError
+            The path cannot be created (exists, missing folder, permission).
+        ValueError
+            A topic, field, type, metadata or attachment is malformed.
+        RunError
+            The writer process did not start.
+        """
+        layouts = validate_topics(topics)
+        meta = _check_metadata(metadata or {})
+        for att in attachments:
+            if not isinstance(att, Attachment) or not isinstance(att.data, bytes | bytearray):
+                raise ValueError(f"attachments must be Attachment(name, media_type, data): {att!r}")
+        if not 0 < chunk_period_s < 1:
+            raise ValueError(f"chunk_period_s must be in (0, 1) s, got {chunk_period_s}")
+        if not 0 < handoff_period_s <= chunk_period_s:
+            raise ValueError(
+                f"handoff_period_s must be in (0, chunk_period_s], got {handoff_period_s}"
+            )
+        largest = max(RING_HEADER.size + layout.cdr_size for layout in layouts)
+        min_ring = 64 * (largest + RING_HEADER.size + EVENT_HEAD.size + 3 * EVENT_TEXT_LIMIT)
+        if ring_bytes < min_ring:
+            raise ValueError(f"ring_bytes must be at least {min_ring}, got {ring_bytes}")
+
+        path = Path(path)
+        try:
+            out = open(path, "wb" if overwrite else "xb")  # noqa: SIM115 - handed to the writer
+        except FileExistsError:
+            raise ConfigError(str(path), "exists; choose another name or pass overwrite") from None
+        except OSError as exc:
+            raise ConfigError(str(path), f"cannot create the recording: {exc.strerror}") from None
+
+        open_ns = time.time_ns()
+        setup = {
+            "topics": [(layout.topic, list(layout.fields)) for layout in layouts],
+            "metadata": {
+                **meta,
+                RECORDING_METADATA: _recording_metadata(
+                    layouts, chunk_period_s, handoff_period_s, ring_bytes
+                ),
+            },
+            "attachments": [
+                (
+                    a.name,
+                    a.media_type,
+                    bytes(a.data),
+                    a.log_time_ns or open_ns,
+                    a.create_time_ns or open_ns,
+                )
+                for a in attachments
+            ],
+            "chunk_period_s": chunk_period_s,
+            "fsync": fsync,
+            "library": f"trms-hil/{hil.__version__}",
+        }
+        ring_fd = os.memfd_create("hil-recording-ring")
+        notify_r, notify_w = os.pipe()
+        ack_r, ack_w = os.pipe()
+        child_fds = (ring_fd, notify_r, ack_w, out.fileno())
+        try:
+            os.ftruncate(ring_fd, ring_bytes)
+            # MAP_POPULATE: the pages exist before the loop touches them, so no page faults there.
+            ring = mmap.mmap(ring_fd, ring_bytes, flags=mmap.MAP_SHARED | mmap.MAP_POPULATE)
+            process = _start_writer(child_fds, setup)
+        finally:
+            for fd in child_fds[:3]:
+                os.close(fd)
+            out.close()
+        os.set_blocking(notify_w, False)
+        os.set_blocking(ack_r, False)
+        recorder = cls(
+            path,
+            [Topic(i, layout) for i, layout in enumerate(layouts)],
+            ring,
+            notify_w,
+            ack_r,
+            process,
+            handoff_period_ns=round(handoff_period_s * 1e9),
+            batch_bytes=ring_bytes // 4,
+        )
+        try:
+            recorder._wait_ready(start_timeout_s)
+        except BaseException:
+            recorder._abort()
+            raise
+        return recorder
+
+    def _wait_ready(self, timeout_s: float) -> None:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            ready, _, _ = select.select([self._ack_fd], [], [], 0.05)
+            if ready and os.read(self._ack_fd, ACK.size):
+                return
+            if self._process.poll() is not None:
+                raise RunError(
+                    f"recording writer exited with code {self._process.returncode} before opening "
+                    f"{self.path} (its error is printed above)"
+                )
+            if time.monotonic() > deadline:
+                raise RunError(f"recording writer did not open {self.path} within {timeout_s} s")
+
+    # ------------------------------------------------------------------ per tick
+    def topic(self, name: str) -> Topic:
+        """Handle of a declared topic, to pass to :meth:`log`; KeyError names the known ones."""
+        try:
+            return self._topics[name]
+        except KeyError:
+            raise KeyError(
+                f"topic {name!r} was not declared; declared: {list(self._topics)}"
+            ) from None
+
+    def log(self, topic: Topic, log_time_ns: int, values: tuple[Any, ...]) -> None:
+        """Record one message: the field values of ``topic`` at ``log_time_ns``.
+
+        Costs one ``struct.pack_into`` into shared memory; every ``handoff_period_s`` of log time
+        (or when the batch is large) it also hands the batch to the writer (one small pipe
+        write). Never blocks: when the ring is full the message is dropped and counted.
+
+        Parameters
+        ----------
+        topic : Topic
+            From :meth:`topic`.
+        log_time_ns : int
+            Time of the tick [ns]; Unix-epoch based times show as dates in Foxglove.
+        values : tuple
+            One value per declared field, in declaration order.
+        """
+        pos = self._pos
+        end = pos + topic.size
+        if end > self._limit or log_time_ns >= self._handoff_due_ns:
+            pos = self._handoff(topic.size, log_time_ns)
+            if pos < 0:
+                topic.dropped += 1
+                return
+            end = pos + topic.size
+        try:
+            topic.pack_into(
+                self._ring, pos, log_time_ns, topic.index, topic.size, CDR_LE_HEADER, *values
+            )
+        except struct.error as exc:
+            names = ", ".join(name for name, _ in topic.layout.fields)
+            raise ValueError(
+                f"{topic.name}: {exc}; expected {len(topic.layout.fields)} values ({names}), "
+                f"got {len(values)}"
+            ) from None
+        self._pos = end
+
+    def event(self, log_time_ns: int, level: int, name: str, message: str) -> None:
+        """Record an event on ``/events`` (foxglove.Log): shown in Foxglove's Log panel.
+
+        The caller's file and line are recorded with it. Never blocks; a full ring drops it.
+
+        Parameters
+        ----------
+        log_time_ns : int
+            Time of the event [ns].
+        level : int
+            :class:`LogLevel` (1 DEBUG ... 5 FATAL).
+        name : str
+            Who reports it, e.g. ``controller`` or ``watchdog``.
+        message : str
+            What happened; longer than 16 KiB is cut.
+        """
+        if level not in LogLevel._value2member_map_:
+            raise ValueError(f"event level must be 1..5 (LogLevel), got {level!r}")
+        caller = sys._getframe(1)
+        texts = [
+            s.encode("utf-8", "replace")[:EVENT_TEXT_LIMIT]
+            for s in (name, message, caller.f_code.co_filename)
+        ]
+        payload = EVENT_HEAD.pack(level, caller.f_lineno, *map(len, texts)) + b"".join(texts)
+        size = RING_HEADER.size + len(payload)
+        pos = self._pos
+        if pos + size > self._limit or log_time_ns >= self._handoff_due_ns:
+            pos = self._handoff(size, log_time_ns)
+            if pos < 0:
+                self._dropped_events += 1
+                return
+        RING_HEADER.pack_into(self._ring, pos, log_time_ns, self._event_index, size)
+        self._ring[pos + RING_HEADER.size : pos + size] = payload
+        self._pos = pos + size
+
+    @property
+    def dropped(self) -> int:
+        """Messages and events dropped so far because the ring was full."""
+        return self._dropped_events + sum(t.dropped for t in self._topics.values())
+
+    # ------------------------------------------------------------------ hand-off
+    def _send_batch(self) -> bool:
+        """Tell the writer about the records logged since the last hand-off; False if it can't."""
+        head = self._lap_base + self._pos
+        if head == self._batch_start:
+            return True
+        try:
+            os.write(self._notify_fd, NOTIFY.pack(self._batch_start, head))
+        except BlockingIOError:
+            return False  # the writer has not read for a long time: keep the batch, retry later
+        except BrokenPipeError:
+            self._closed = True
+            self._limit = -1
+            raise RunError(
+                f"recording writer for {self.path} died (exit code {self._process.poll()}); "
+                "its error is printed above"
+            ) from None
+        self._batch_start = head
+        return True
+
+    def _read_acks(self) -> None:
+        try:
+            data = os.read(self._ack_fd, 8 * 512)
+        except BlockingIOError:
+            return
+        if len(data) >= ACK.size:
+            (self._acked,) = ACK.unpack_from(data, len(data) - len(data) % ACK.size - ACK.size)
+
+    def _handoff(self, need: int, log_time_ns: int) -> int:
+        """Hand off the batch, make room for ``need`` bytes; their ring position, or -1 if full."""
+        if self._closed:
+            raise RuntimeError(f"recorder for {self.path} is closed")
+        self._handoff_due_ns = log_time_ns + self._handoff_period_ns
+        if not self._send_batch():
+            self._limit = self._pos  # the pending batch must go first: drop until it does
+            return -1
+        self._read_acks()
+        pos = self._pos
+        if pos + need > self._ring_size:  # wrap: records never straddle the ring's end
+            self._lap_base += self._ring_size
+            self._pos = pos = 0
+            self._batch_start = self._lap_base
+        free = self._acked + self._ring_size - self._lap_base - pos
+        self._limit = pos + min(free, self._batch_bytes, self._ring_size - pos)
+        return pos if pos + need <= self._limit else -1
+
+    # ------------------------------------------------------------------ closing
+    def close(self, timeout_s: float = 60.0) -> None:
+        """Hand off the rest, let the writer finalise the file, wait for it (idempotent).
+
+        Raises RunError if the writer failed or did not finish within ``timeout_s`` [s].
+        """
+        if self._closed:
+            return
+        self._closed = True
+        self._limit = -1
+        try:
+            os.set_blocking(self._notify_fd, True)
+            head = self._lap_base + self._pos
+            message = NOTIFY.pack(CLOSE_MARK, self.dropped)
+            if head != self._batch_start:
+                message = NOTIFY.pack(self._batch_start, head) + message
+            os.write(self._notify_fd, message)
+        except BrokenPipeError:
+            pass  # the writer is gone; its exit code below says how
+        finally:
+            finished = self._abort(timeout_s)
+        if not finished:
+            raise RunError(f"recording writer for {self.path} did not finish within {timeout_s} s")
+        code = self._process.returncode
+        if code != 0:
+            raise RunError(f"recording writer for {self.path} failed with exit code {code}")
+
+    def _abort(self, timeout_s: float = 5.0) -> bool:
+        """Close our ends (the writer then finalises what it has), wait for it, free the ring.
+
+        Returns False if the writer had to be killed after ``timeout_s`` [s].
+        """
+        self._closed = True
+        self._limit = -1
+        for fd in (self._notify_fd, self._ack_fd):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+        finished = True
+        try:
+            self._process.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            finished = False
+            self._process.kill()
+            self._process.wait()
+        self._ring.close()
+        return finished
+
+    def __enter__(self) -> Recorder:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+
+def _check_metadata(metadata: Mapping[str, Mapping[str, str]]) -> dict[str, dict[str, str]]:
+    checked = {}
+    for name, record in metadata.items():
+        if not isinstance(name, str) or not isinstance(record, Mapping):
+            raise ValueError(f"metadata must map a name to a dict of str -> str: {name!r}")
+        if name in (RECORDING_METADATA, RECORDING_END_METADATA):
+            raise ValueError(f"metadata name {name!r} is reserved for the recorder")
+        for key, value in record.items():
+            if not isinstance(key, str) or not isinstance(value, str):
+                raise ValueError(f"metadata {name!r}: {key!r}: keys and values must be str")
+        checked[name] = dict(record)
+    return checked
+
+
+def _recording_metadata(
+    layouts: list[TopicLayout], chunk_period_s: float, handoff_period_s: float, ring_bytes: int
+) -> dict[str, str]:
+    import mcap
+
+    return {
+        "hil_version": hil.__version__,
+        "mcap_version": getattr(mcap, "__version__", "unknown"),
+        "python": sys.version.split()[0],
+        "topics": ",".join(layout.topic for layout in layouts),
+        "chunk_period_s": repr(chunk_period_s),
+        "handoff_period_s": repr(handoff_period_s),
+        "ring_bytes": str(ring_bytes),
+    }
+
+
+def _start_writer(fds: tuple[int, int, int, int], setup: dict[str, Any]) -> subprocess.Popen[bytes]:
+    """Start ``python -m hil.recording.writer`` with our fds and send it the setup."""
+    env = dict(os.environ)
+    root = str(Path(hil.__file__).resolve().parent.parent)
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
+    try:
+        process = subprocess.Popen(
+            [sys.executable, "-m", "hil.recording.writer", *map(str, fds)],
+            stdin=subprocess.PIPE,
+            pass_fds=fds,
+            env=env,
+        )
+    except OSError as exc:
+        raise RunError(f"cannot start the recording writer: {exc}") from None
+    assert process.stdin is not None
+    try:
+        pickle.dump(setup, process.stdin, protocol=pickle.HIGHEST_PROTOCOL)
+        process.stdin.close()
+    except BrokenPipeError:
+        pass  # it died at start; _wait_ready reports its exit code
+    return process
