@@ -18,6 +18,7 @@ import math
 from dataclasses import dataclass, field, replace
 
 __all__ = [
+    "make_rhs",
     "RotorMap",
     "TrmsParams",
     "Disturbance",
@@ -202,34 +203,54 @@ class Disturbance:
 NO_DISTURBANCE = Disturbance()
 
 
-class _Consts:
-    """Per-parameter-set constants of eq. 69, computed once (the hot path reads attributes)."""
+def _thrust_fn(r: RotorMap):
+    """A fast scalar ``u -> F(u)`` (N) for ``r`` (same arithmetic as ``RotorMap.thrust``)."""
+    if r.kind != "split_quadratic":
+        return r.thrust
+    fs, a, bp, bn, sc = r.full_scale_v, r.a, r.b_pos, r.b_neg, r.thrust_scale
 
-    __slots__ = (
-        "A_B", "ABC", "C", "D", "D_E", "E", "F", "Jv", "g", "lm", "lt", "fh", "fv",
-        "Ttr", "Tmr", "rxn_h", "rxn_v", "Jmr_kv", "tail", "main",
-    )
+    def thrust(u: float) -> float:
+        s = u / fs
+        return sc * (a * s + (bp * s * s if s >= 0.0 else -bn * s * s))
 
-    def __init__(self, p: TrmsParams):
-        self.A_B, self.ABC, self.C = p.A - p.B, p.A + p.B + p.C, p.C
-        self.D, self.E, self.F, self.D_E = p.D, p.E, p.F, p.D - p.E
-        self.Jv, self.g, self.lm, self.lt, self.fh, self.fv = p.J_v, p.g, p.l_m, p.l_t, p.f_h, p.f_v
-        self.Ttr, self.Tmr = p.tail.time_constant_s, p.main.time_constant_s
-        # Reaction torque coefficients (J_r / T_r) dP1/du: eq. 69's last terms (N m per V).
-        self.rxn_h = p.main.inertia_kg_m2 / self.Tmr * p.main.speed_gain
-        self.rxn_v = p.tail.inertia_kg_m2 / self.Ttr * p.tail.speed_gain
-        self.Jmr_kv = p.main.inertia_kg_m2 * p.main.speed_gain
-        self.tail, self.main = p.tail, p.main
+    return thrust
 
 
-_CONSTS: dict[int, _Consts] = {}
+def make_rhs(p: TrmsParams):
+    """``rhs(x, u_tail, u_main, dist)`` of eq. 69 with the constants of ``p`` bound once."""
+    A_B, ABC, C = p.A - p.B, p.A + p.B + p.C, p.C
+    D, E, F, D_E2 = p.D, p.E, p.F, 2.0 * (p.D - p.E)
+    Jv, g, lm, lt, fh, fv = p.J_v, p.g, p.l_m, p.l_t, p.f_h, p.f_v
+    Ttr, Tmr = p.tail.time_constant_s, p.main.time_constant_s
+    # Reaction torque coefficients (J_r / T_r) dP1/du of eq. 69's last terms (N m per V).
+    rxn_h = p.main.inertia_kg_m2 / Tmr * p.main.speed_gain
+    rxn_v = p.tail.inertia_kg_m2 / Ttr * p.tail.speed_gain
+    Jmr_kv = p.main.inertia_kg_m2 * p.main.speed_gain  # gyroscopic: J_mr omega_v = Jmr_kv u_vv
+    thrust_t, thrust_m = _thrust_fn(p.tail), _thrust_fn(p.main)
+    sin, cos = math.sin, math.cos
 
+    def rhs(x, u_tail: float, u_main: float, dist: Disturbance):
+        _, av, wh, wv, uh, uv = x
+        s, c = sin(av), cos(av)
+        dwh = (
+            dist.effectiveness_tail * thrust_t(uh) * lt * c
+            - fh * wh
+            - Jmr_kv * uv * wv * s
+            - wh * wv * D_E2 * s * c
+            + rxn_h * (u_main - uv) * c
+            + dist.torque_yaw_nm
+        ) / (D * s * s + E * c * c + F)
+        dwv = (
+            dist.effectiveness_main * thrust_m(uv) * lm
+            - fv * wv
+            + g * (A_B * c - C * s)
+            - wh * wh * ABC * c * s
+            + rxn_v * (u_tail - uh)
+            + dist.torque_pitch_nm
+        ) / Jv
+        return (wh, wv, dwh, dwv, (u_tail - uh) / Ttr, (u_main - uv) / Tmr)
 
-def _consts(p: TrmsParams) -> _Consts:
-    c = _CONSTS.get(id(p))
-    if c is None or c.tail is not p.tail or c.main is not p.main:
-        c = _CONSTS[id(p)] = _Consts(p)
-    return c
+    return rhs
 
 
 def derivative(
@@ -240,48 +261,32 @@ def derivative(
 
     Includes the reaction-torque terms that the controller's nominal model neglects (eq. 76),
     the gyroscopic term of the main rotor, the external torques and the thrust losses in
-    ``dist``. Inputs in V, state as in the module docstring.
+    ``dist``. Inputs in V, state as in the module docstring. For repeated calls bind the
+    constants once with ``make_rhs(p)``.
     """
-    k = _consts(p)
-    _, av, wh, wv, uh, uv = x
-    s, c = math.sin(av), math.cos(av)
-    jh = k.D * s * s + k.E * c * c + k.F
-    f_h = dist.effectiveness_tail * k.tail.thrust(uh)
-    f_v = dist.effectiveness_main * k.main.thrust(uv)
-    dwh = (
-        f_h * k.lt * c
-        - k.fh * wh
-        - k.Jmr_kv * uv * wv * s
-        - wh * wv * k.D_E * 2.0 * s * c
-        + k.rxn_h * (u_main - uv) * c
-        + dist.torque_yaw_nm
-    ) / jh
-    dwv = (
-        f_v * k.lm
-        - k.fv * wv
-        + k.g * (k.A_B * c - k.C * s)
-        - wh * wh * k.ABC * c * s
-        + k.rxn_v * (u_tail - uh)
-        + dist.torque_pitch_nm
-    ) / k.Jv
-    return (wh, wv, dwh, dwv, (u_tail - uh) / k.Ttr, (u_main - uv) / k.Tmr)
+    return make_rhs(p)(x, u_tail, u_main, dist)
 
 
 def rk4_step(
-    x: tuple[float, ...], u_tail: float, u_main: float, dt: float, p: TrmsParams,
+    x: tuple[float, ...], u_tail: float, u_main: float, dt: float, f,
     dist: Disturbance = NO_DISTURBANCE, substeps: int = 1,
 ) -> tuple[float, ...]:
-    """Advance the state by ``dt`` seconds with the input held, in ``substeps`` RK4 steps."""
+    """Advance the state by ``dt`` seconds with the input held, in ``substeps`` RK4 steps.
+
+    ``f`` is the right-hand side from ``make_rhs(params)``.
+    """
     h = dt / substeps
-    h2 = 0.5 * h
+    h2, h6 = 0.5 * h, h / 6.0
     for _ in range(substeps):
-        k1 = derivative(x, u_tail, u_main, p, dist)
-        k2 = derivative(tuple(xi + h2 * ki for xi, ki in zip(x, k1)), u_tail, u_main, p, dist)
-        k3 = derivative(tuple(xi + h2 * ki for xi, ki in zip(x, k2)), u_tail, u_main, p, dist)
-        k4 = derivative(tuple(xi + h * ki for xi, ki in zip(x, k3)), u_tail, u_main, p, dist)
-        h6 = h / 6.0
-        x = tuple(
-            xi + h6 * (a + 2.0 * b + 2.0 * c + d)
-            for xi, a, b, c, d in zip(x, k1, k2, k3, k4)
-        )
+        x0, x1, x2, x3, x4, x5 = x
+        a0, a1, a2, a3, a4, a5 = f(x, u_tail, u_main, dist)
+        b0, b1, b2, b3, b4, b5 = f((x0 + h2 * a0, x1 + h2 * a1, x2 + h2 * a2, x3 + h2 * a3,
+                                    x4 + h2 * a4, x5 + h2 * a5), u_tail, u_main, dist)
+        c0, c1, c2, c3, c4, c5 = f((x0 + h2 * b0, x1 + h2 * b1, x2 + h2 * b2, x3 + h2 * b3,
+                                    x4 + h2 * b4, x5 + h2 * b5), u_tail, u_main, dist)
+        d0, d1, d2, d3, d4, d5 = f((x0 + h * c0, x1 + h * c1, x2 + h * c2, x3 + h * c3,
+                                    x4 + h * c4, x5 + h * c5), u_tail, u_main, dist)
+        x = (x0 + h6 * (a0 + 2.0 * (b0 + c0) + d0), x1 + h6 * (a1 + 2.0 * (b1 + c1) + d1),
+             x2 + h6 * (a2 + 2.0 * (b2 + c2) + d2), x3 + h6 * (a3 + 2.0 * (b3 + c3) + d3),
+             x4 + h6 * (a4 + 2.0 * (b4 + c4) + d4), x5 + h6 * (a5 + 2.0 * (b5 + c5) + d5))
     return x

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from hil.dobc import DobcController, Step
 from hil.plant import TrmsParams
 
-__all__ = ["TrmsGains", "build_trms_controller", "trms_steps"]
+__all__ = ["TrmsGains", "build_trms_controller", "nominal_beam_accel", "trms_steps"]
 
 
 @dataclass(frozen=True)
@@ -44,7 +44,7 @@ class TrmsGains:
     A3: tuple[float, float] = (10.0, 10.0)
     Lambda2: tuple[float, float] = (1.0, 1.0)
     mu: float = 20.0
-    gamma: float = 20.0
+    gamma: float = 10.0
 
 
 def trms_steps(p: TrmsParams, gains: TrmsGains, observer: bool = True,
@@ -110,3 +110,18 @@ def build_trms_controller(p: TrmsParams, gains: TrmsGains, sample_time_s: float,
         u_min=(-lim, -lim), u_max=(lim, lim), params=p,
         observer_input=observer_input, saturation_compensation=saturation_compensation,
     )
+
+
+def nominal_beam_accel(p: TrmsParams):
+    """``x -> f1(x) + g1(x) rho1(x3)``: the beam accelerations (rad/s^2) of the nominal model
+    (eq. 72 without ``d1``), for the state estimator."""
+    _, s2, s3 = trms_steps(p, TrmsGains())
+    f1, g1, rho1 = s2.f, s2.g, s3.y
+
+    def accel(x):
+        f = f1(0.0, x, None, p)
+        g = g1(0.0, x, None, p)
+        r = rho1(x)
+        return f[0] + g[0] * r[0], f[1] + g[1] * r[1]
+
+    return accel

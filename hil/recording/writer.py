@@ -7,8 +7,9 @@ compression never hold the control loop's GIL.
 
 For each batch announced on the notify pipe it copies the records out of the ring, acks the
 batch (freeing that ring space), and keeps the messages in memory grouped by channel. At most
-``chunk_period_s`` after the first of them arrived it writes them as one zstd chunk, channel by
-channel (same-channel messages side by side compress ~2 % smaller than tick-interleaved ones;
+``chunk_period_s`` after the first of them arrived, or once they span ``chunk_period_s`` of log
+time (so a loop running faster than real time gets the same chunks), it writes them as one zstd
+chunk, channel by channel (same-channel messages side by side compress ~2 % smaller than tick-interleaved ones;
 readers order by the message indexes, not by position), flushes the file and fsyncs it.
 
 It finalises the file (summary, chunk indexes, statistics) when the loop closes the recorder, and
@@ -108,6 +109,7 @@ class _FileWriter:
         self.out = out
         self.fsync = bool(setup["fsync"])
         self.chunk_period_s = float(setup["chunk_period_s"])
+        self.chunk_period_ns = round(self.chunk_period_s * 1e9)
         # Chunks are cut by flush(), never by size inside add_message.
         self.mcap = Writer(out, chunk_size=2**62, compression=CompressionType.ZSTD)
         self.mcap.start(profile="", library=setup["library"])
@@ -131,15 +133,20 @@ class _FileWriter:
         self.pending: list[list[tuple[int, bytes]]] = [[] for _ in self.channel_ids]
         self.pending_bytes = 0
         self.flush_due = float("inf")
+        self.first_log_time = 0
         self.messages = 0
 
     def add_batch(self, batch: bytes) -> None:
-        """Parse ring records and keep their messages until the next flush."""
+        """Parse ring records and keep their messages; flush if they span a chunk period."""
         offset = 0
         end = len(batch)
         unpack = RING_HEADER.unpack_from
         head = RING_HEADER.size
         pending = self.pending
+        if not self.pending_bytes:
+            self.flush_due = time.monotonic() + self.chunk_period_s
+            self.first_log_time = unpack(batch, 0)[0]
+        log_time = self.first_log_time
         while offset < end:
             log_time, index, size = unpack(batch, offset)
             if index == self.event_index:
@@ -148,9 +155,9 @@ class _FileWriter:
                 data = batch[offset + head : offset + size]
             pending[index].append((log_time, data))
             offset += size
-        if not self.pending_bytes:
-            self.flush_due = time.monotonic() + self.chunk_period_s
         self.pending_bytes += end
+        if log_time - self.first_log_time >= self.chunk_period_ns:
+            self.flush()
 
     def flush(self) -> None:
         """Write the pending messages as one chunk, channel by channel, and sync the file."""

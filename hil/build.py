@@ -1,0 +1,129 @@
+"""Build the runtime objects of a run from a validated ``Config``: plant parameters, the
+controller, the estimator, the sensor model, the reference and the disturbance schedule.
+The one place where config keys meet constructors."""
+
+from __future__ import annotations
+
+import math
+
+from hil.config import Config
+from hil.dobc import DobcController
+from hil.disturbances import ExternalTorque, LossOfEffectiveness, Schedule
+from hil.errors import ConfigError
+from hil.estimator import TrmsEstimator
+from hil.plant import NO_DISTURBANCE, RotorMap, TrmsParams, make_rhs
+from hil.references import AxisSine, Constant, Sinusoid, Steps
+from hil.sensors import SensorModel, SensorScales
+from hil.trms_control import TrmsGains, build_trms_controller, nominal_beam_accel
+
+__all__ = ["plant_params", "trms_gains", "controller", "estimator", "sensor_scales",
+           "sensor_model", "reference", "schedule", "initial_state"]
+
+
+def _rotor(cfg: Config, which: str) -> RotorMap:
+    r = cfg[f"plant.{which}"]
+    return RotorMap(which, kind=r["kind"], full_scale_v=r["full_scale_v"], a=r["a"],
+                    b_pos=r["b_pos"], b_neg=r["b_neg"], coeffs=tuple(r["coeffs"]),
+                    thrust_scale=r["thrust_scale"],
+                    speed_full_scale_rad_s=r["speed_full_scale_rad_s"],
+                    time_constant_s=r["time_constant_s"], inertia_kg_m2=r["inertia_kg_m2"])
+
+
+def plant_params(cfg: Config, check: bool = True) -> TrmsParams:
+    """The plant's parameters; with ``check``, refuse a rotor map that violates Assumption 2
+    (slope below ``plant.rotor_slope_min_n_per_v`` somewhere in the input range)."""
+    pl = cfg["plant"]
+    scalars = {k: pl[k] for k in ("l_m", "l_t", "l_b", "l_cb", "r_ms", "r_ts", "m_mr", "m_m",
+                                  "m_tr", "m_t", "m_cb", "m_b", "m_ms", "m_ts", "f_v", "f_h",
+                                  "g")}
+    p = TrmsParams(**scalars, input_limit_v=pl["input_limit_v"], tail=_rotor(cfg, "tail"),
+                   main=_rotor(cfg, "main"))
+    if check:
+        s_min, lim = pl["rotor_slope_min_n_per_v"], pl["input_limit_v"]
+        for which in ("tail", "main"):
+            rotor = getattr(p, which)
+            if rotor.kind == "polynomial" and len(rotor.coeffs) < 2:
+                raise ConfigError(f"plant.{which}.coeffs", "a polynomial map needs at least "
+                                  "two coefficients")
+            u_bad = rotor.first_slope_below(s_min, lim)
+            if u_bad is not None:
+                raise ConfigError(
+                    f"plant.{which}", f"the {which} rotor's thrust map is not monotone with "
+                    f"slope >= {s_min} N/V over the input range ±{lim} V: at u = {u_bad:.3f} V "
+                    f"dF/du = {rotor.thrust_slope(u_bad):.4g} N/V. The controller inverts this "
+                    "slope every tick (paper Assumption 2, eq. 80)")
+        if p.J_v <= 0 or p.E + p.F <= 0:
+            raise ConfigError("plant", "the masses and lengths give no positive inertia")
+    return p
+
+
+def trms_gains(cfg: Config) -> TrmsGains:
+    c = cfg["controller"]
+    return TrmsGains(A1=tuple(c["A1"]), A2=tuple(c["A2"]), A3=tuple(c["A3"]),
+                     Lambda2=tuple(c["Lambda2"]), mu=c["mu"], gamma=c["gamma"])
+
+
+def controller(cfg: Config) -> DobcController:
+    c = cfg["controller"]
+    return build_trms_controller(
+        plant_params(cfg, check=False), trms_gains(cfg), cfg.sample_time_s,
+        observer=c["disturbance_observer"], integrator=c["integrator"],
+        observer_input=c["observer_input"], saturation_compensation=c["saturation_compensation"])
+
+
+def estimator(cfg: Config) -> TrmsEstimator:
+    p = plant_params(cfg, check=False)
+    e = cfg["estimator"]
+    if e["model"] == "full":
+        rhs = make_rhs(p)
+
+        def accel(x, u):
+            d = rhs(x, u[0], u[1], NO_DISTURBANCE)
+            return d[2], d[3]
+    else:
+        nominal = nominal_beam_accel(p)
+
+        def accel(x, u):
+            return nominal(x)
+    return TrmsEstimator(accel, cfg.sample_time_s, e["bandwidth_rad_s"],
+                         e["tacho_blend_per_s"],
+                         (p.tail.time_constant_s, p.main.time_constant_s),
+                         (p.tail.speed_gain, p.main.speed_gain),
+                         deadband_rad=e["deadband_counts"] * 2 * math.pi / cfg["sensors.encoder_counts_per_rev"])
+
+
+def sensor_scales(cfg: Config) -> SensorScales:
+    return SensorScales(cfg["sensors.encoder_counts_per_rev"], cfg["sensors.tacho_rad_s_per_count"])
+
+
+def sensor_model(cfg: Config) -> SensorModel:
+    p = plant_params(cfg, check=False)
+    return SensorModel(sensor_scales(cfg), cfg["sensors.tacho_noise_rad_s"], p.tail.speed_gain,
+                       p.main.speed_gain, cfg["scenario.seed"])
+
+
+def reference(cfg: Config):
+    r = cfg["scenario.reference"]
+    if r["kind"] == "constant":
+        return Constant(math.radians(r["yaw_deg"]), math.radians(r["pitch_deg"]))
+    if r["kind"] == "steps":
+        return Steps(tuple((t, math.radians(y), math.radians(p)) for t, y, p in r["points"]))
+    return Sinusoid(*(AxisSine(r[a]["amplitude_rad"], r[a]["period_s"], r[a]["offset_rad"],
+                               r[a]["phase_rad"]) for a in ("yaw", "pitch")))
+
+
+def schedule(cfg: Config) -> Schedule:
+    events = []
+    for d in cfg["scenario.disturbances"]:
+        if d["kind"] == "loss_of_effectiveness":
+            events.append(LossOfEffectiveness(d["rotor"], d["from_s"], d["fraction"]))
+        else:
+            events.append(ExternalTorque(d["axis"], d["from_s"], d["torque_nm"]))
+    return Schedule(tuple(events))
+
+
+def initial_state(cfg: Config) -> tuple[float, ...]:
+    i = cfg["scenario.initial"]
+    return (math.radians(i["yaw_deg"]), math.radians(i["pitch_deg"]),
+            math.radians(i["yaw_rate_deg_s"]), math.radians(i["pitch_rate_deg_s"]),
+            i["u_tail_v"], i["u_main_v"])

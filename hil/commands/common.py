@@ -1,0 +1,49 @@
+"""Arguments and output shared by the commands that run a scenario."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from hil.config import Config, load_config
+from hil.errors import UsageError
+from hil.report import format_report, parse_window
+
+__all__ = ["add_config_args", "add_report_args", "load_from_args", "windows_from_args",
+           "print_report"]
+
+
+def add_config_args(p: argparse.ArgumentParser, optional: bool = False) -> None:
+    if optional:
+        p.add_argument("config", nargs="?", default=None,
+                       help="scenario YAML (default: the embedded paper_sim1)")
+    else:
+        p.add_argument("config", help="scenario YAML, e.g. configs/paper_sim1.yaml")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config key, e.g. --set scenario.duration_s=10 (repeatable)")
+
+
+def add_report_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--window", dest="windows", action="append", default=[], metavar="A:B",
+                   help="also report the errors over [A s, B s) (repeatable)")
+    p.add_argument("--json", action="store_true", help="print the report as one JSON object")
+
+
+def load_from_args(args) -> Config:
+    return load_config(args.config, args.overrides)
+
+
+def windows_from_args(args) -> list[tuple[float, float]]:
+    try:
+        return [parse_window(w) for w in args.windows]
+    except ValueError as exc:
+        raise UsageError(f"--window: {exc}") from None
+
+
+def print_report(rep: dict, as_json: bool) -> None:
+    if as_json:
+        json.dump(rep, sys.stdout)
+        sys.stdout.write("\n")
+    else:
+        print(format_report(rep))

@@ -1,0 +1,134 @@
+"""State estimation from what the rig measures: encoder angles and tacho rotor speeds.
+
+The controller needs the beam rates (not measured) and the lagged rotor voltages (not
+measured). Design, chosen by measurement (docs/controller.md):
+
+- **Beam axes**: per axis a three-state observer on ``(angle, rate, d)``, driven by the
+  *nominal model's* acceleration ``a = f1(x) + g1(x) rho1(x3)`` as a known input and with
+  ``d`` a constant-acceleration disturbance state:
+  ``angle' = rate``, ``rate' = a + d``, ``d' = 0``. The gain puts all three poles of the
+  error dynamics at ``exp(-bandwidth Ts)`` (Ackermann). Using the known input is what keeps
+  the rate estimate both quiet and unlagged: a filtered differentiator of the same noise
+  level lags by about ``2/bandwidth``, and every millisecond of lag in ``x2`` enters ``u``
+  through ``A2``, the observer gain and the command-filter derivative.
+- **Rotors**: the first-order lag ``u' = (U - u)/T`` is integrated exactly with the applied
+  input (the device reports it in every sample), and corrected towards the tacho reading
+  ``omega / k_omega`` with a slow gain ``tacho_blend_per_s`` so that a wrong ``T`` cannot
+  make the estimate drift away.
+
+Pure: ``update`` takes the measurements and returns the estimate; all that changes is in the
+``EstimatorState`` record.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["EstimatorState", "TrmsEstimator", "observer_gain"]
+
+
+def observer_gain(Ts: float, bandwidth_rad_s: float) -> tuple[float, float, float]:
+    """Gain ``K`` of the current-form observer ``x = x- + K (y - H x-)`` for the model
+    ``(angle, rate, d)`` sampled at ``Ts``, placing all error poles at ``exp(-bw Ts)``."""
+    F = np.array([[1.0, Ts, 0.5 * Ts * Ts], [0.0, 1.0, Ts], [0.0, 0.0, 1.0]])
+    H = np.array([[1.0, 0.0, 0.0]])
+    lam = math.exp(-bandwidth_rad_s * Ts)
+    C = H @ F
+    O = np.vstack([C, C @ F, C @ F @ F])
+    I = np.eye(3)
+    phi = (F - lam * I) @ (F - lam * I) @ (F - lam * I)
+    K = phi @ np.linalg.solve(O, np.array([0.0, 0.0, 1.0]))
+    eig = np.linalg.eigvals((I - np.outer(K, H)) @ F)
+    if not np.allclose(eig, lam, atol=1e-3):  # pragma: no cover - a numerical guard
+        raise ArithmeticError(f"observer pole placement failed: {eig}")
+    return float(K[0]), float(K[1]), float(K[2])
+
+
+@dataclass
+class EstimatorState:
+    """The estimate ``x`` (6 states as ``hil.plant``), the disturbance accelerations ``d`` of
+    the axis observers (rad/s^2), and the input that was in effect over the last interval."""
+
+    x: list[float] = field(default_factory=lambda: [0.0] * 6)
+    d: list[float] = field(default_factory=lambda: [0.0, 0.0])
+    u_prev: list[float] = field(default_factory=lambda: [0.0, 0.0])
+    started: bool = False
+
+    def copy(self) -> EstimatorState:
+        return EstimatorState(list(self.x), list(self.d), list(self.u_prev), self.started)
+
+
+class TrmsEstimator:
+    """Estimator of the full TRMS state from ``(yaw, pitch, omega_tail, omega_main)``.
+
+    Parameters
+    ----------
+    accel : callable ``(x) -> (a_yaw, a_pitch)``
+        The nominal model's beam accelerations (rad/s^2), without the disturbance.
+    sample_time_s : float
+        Tick period (s).
+    bandwidth_rad_s : float
+        Pole location of the axis observers (rad/s).
+    tacho_blend_per_s : float
+        Rate (1/s) at which the rotor-voltage estimate is pulled towards the tacho reading.
+    time_constants_s : (float, float)
+        Rotor lags ``(T_tr, T_mr)`` (s).
+    speed_gains : (float, float)
+        Rotor speed per volt ``(k_tail, k_main)`` (rad/s/V), to read the tacho as a voltage.
+    """
+
+    def __init__(self, accel: Callable, sample_time_s: float, bandwidth_rad_s: float,
+                 tacho_blend_per_s: float, time_constants_s: tuple[float, float],
+                 speed_gains: tuple[float, float], deadband_rad: float = 0.0):
+        self.accel = accel
+        self.deadband = deadband_rad
+        self.Ts = sample_time_s
+        self.K = observer_gain(sample_time_s, bandwidth_rad_s)
+        self.bandwidth_rad_s = bandwidth_rad_s
+        self._ar = tuple(math.exp(-sample_time_s / T) for T in time_constants_s)
+        self._lr = 1.0 - math.exp(-tacho_blend_per_s * sample_time_s)
+        self._inv_k = tuple(1.0 / k for k in speed_gains)
+
+    def initial_state(self) -> EstimatorState:
+        return EstimatorState()
+
+    def update(self, st: EstimatorState, yaw: float, pitch: float, w_tail: float,
+               w_main: float, u_in_effect: tuple[float, float]) -> list[float]:
+        """Fold in one sample; returns the estimate (a fresh list, safe to keep).
+
+        ``u_in_effect`` is the input applied from this sample on (as the device reports it);
+        it is used for the prediction to the next sample.
+        """
+        x = st.x
+        it, im = self._inv_k
+        if not st.started:
+            x[:] = [yaw, pitch, 0.0, 0.0, w_tail * it, w_main * im]
+            st.started = True
+        else:
+            Ts = self.Ts
+            k0, k1, k2 = self.K
+            a_h, a_v = self.accel(x, st.u_prev)
+            d = st.d
+            ar_t, ar_m = self._ar
+            lr = self._lr
+            ut = ar_t * x[4] + (1.0 - ar_t) * st.u_prev[0]
+            um = ar_m * x[5] + (1.0 - ar_m) * st.u_prev[1]
+            x[4] = ut + lr * (w_tail * it - ut)
+            x[5] = um + lr * (w_main * im - um)
+            for j, meas, acc in ((0, yaw, a_h), (1, pitch, a_v)):
+                tot = acc + d[j]
+                ang = x[j] + Ts * x[2 + j] + 0.5 * Ts * Ts * tot
+                rate = x[2 + j] + Ts * tot
+                nu = meas - ang
+                db = self.deadband
+                if db:
+                    nu = nu - db if nu > db else (nu + db if nu < -db else 0.0)
+                x[j] = ang + k0 * nu
+                x[2 + j] = rate + k1 * nu
+                d[j] += k2 * nu
+        st.u_prev = [u_in_effect[0], u_in_effect[1]]
+        return list(x)

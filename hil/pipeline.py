@@ -1,0 +1,73 @@
+"""The per-tick computation shared by every way of running: sample in → estimate → control
+→ command out.
+
+``simulate``, the real-time runner and replay all call ``ControlPipeline.tick`` with the
+same inputs (the raw counts of a sample and the voltages in effect), so a recording of one
+can be replayed bit for bit by another. No I/O, no allocation beyond small lists.
+"""
+
+from __future__ import annotations
+
+from hil import build
+from hil.config import Config
+from hil.sensors import mv_to_volts, volts_to_mv
+
+__all__ = ["ControlPipeline"]
+
+
+class ControlPipeline:
+    """Estimator + reference + controller for one run.
+
+    After ``tick`` the attributes ``x_hat`` (estimate), ``ref`` (``yaw, pitch, yaw_dot,
+    pitch_dot``), ``si`` (the sample in SI units), ``u`` (saturated controller output, V) and
+    ``mv`` (the command sent, mV) describe that tick; ``ctl_state`` holds the controller's
+    internals (z, zbar, eps, xi, v, vf, dhat).
+    """
+
+    def __init__(self, cfg: Config):
+        self.cfg = cfg
+        self.Ts = cfg.sample_time_s
+        self.limit_v = cfg["plant.input_limit_v"]
+        self.ideal = cfg["sensors.ideal"]
+        self.scales = build.sensor_scales(cfg)
+        self.reference = build.reference(cfg)
+        self.controller = build.controller(cfg)
+        self.estimator = build.estimator(cfg)
+        self.ctl_state = self.controller.initial_state()
+        self.est_state = self.estimator.initial_state()
+        self.x_hat: list[float] = [0.0] * 6
+        self.ref = (0.0, 0.0, 0.0, 0.0)
+        self.si = (0.0, 0.0, 0.0, 0.0)
+        self.u = [0.0, 0.0]
+        self.mv = (0, 0)
+
+    def tick(self, k: int, counts: tuple[int, int, int, int], mv_in_effect: tuple[int, int],
+             true_state: tuple[float, ...] | None = None) -> tuple[int, int]:
+        """Compute the command (mV) answering sample ``k``.
+
+        Parameters
+        ----------
+        k : int
+            Tick index of the sample; the controller's clock is ``k * Ts``.
+        counts : (int, int, int, int)
+            ``enc_yaw, enc_pitch, tacho_tail, tacho_main`` as the device reported them.
+        mv_in_effect : (int, int)
+            The command on the outputs from this sample on (mV), as the device reported it.
+        true_state : tuple, optional
+            With ``sensors.ideal``, the plant's true state replaces the estimate.
+        """
+        t = k * self.Ts
+        si = self.scales.to_si(*counts)
+        u_eff = (mv_to_volts(mv_in_effect[0]), mv_to_volts(mv_in_effect[1]))
+        if self.ideal:
+            if true_state is None:
+                raise ValueError("sensors.ideal needs the true plant state (simulate only)")
+            x = list(true_state)
+        else:
+            x = self.estimator.update(self.est_state, si[0], si[1], si[2], si[3], u_eff)
+        ref = self.reference.at(t)
+        u = self.controller.step(self.ctl_state, t, x, ref[:2], ref[2:], u_eff)
+        lim = self.limit_v
+        self.mv = (volts_to_mv(u[0], lim), volts_to_mv(u[1], lim))
+        self.x_hat, self.ref, self.si, self.u = x, ref, si, u
+        return self.mv

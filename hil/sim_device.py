@@ -1,0 +1,59 @@
+"""The TRMS plant as a device would see it: counts out, volts in, one tick at a time.
+
+``TrmsPlantPort`` implements ``drivers.device.PlantPort``: the in-process simulation and the
+emulator device both drive the plant through it, which is what makes their samples identical
+for the same config and seed.
+"""
+
+from __future__ import annotations
+
+from hil.config import Config
+from hil.disturbances import Schedule
+from hil.plant import TrmsParams, make_rhs, rk4_step
+from hil.sensors import SensorModel
+
+__all__ = ["TrmsPlantPort"]
+
+
+class TrmsPlantPort:
+    """One TRMS with its sensors, advanced in fixed ticks of ``sample_time_s``.
+
+    Time is the tick count: disturbances switch on at ``tick * sample_time_s``.
+    """
+
+    def __init__(self, params: TrmsParams, sensors: SensorModel, schedule: Schedule,
+                 x0: tuple[float, ...], sample_time_s: float, substeps: int = 1):
+        self.params = params
+        self._rhs = make_rhs(params)
+        self.sensors = sensors
+        self.schedule = schedule
+        self.x0 = tuple(x0)
+        self.Ts = sample_time_s
+        self.substeps = substeps
+        self.encoder_counts_per_rev = sensors.scales.encoder_counts_per_rev
+        self.tacho_rad_s_per_count = sensors.scales.tacho_rad_s_per_count
+        self.voltage_limit_v = params.input_limit_v
+        self.reset()
+
+    @classmethod
+    def from_config(cls, cfg: Config) -> TrmsPlantPort:
+        from hil import build
+
+        return cls(build.plant_params(cfg), build.sensor_model(cfg), build.schedule(cfg),
+                   build.initial_state(cfg), cfg.sample_time_s, cfg["plant.rk4_substeps"])
+
+    def reset(self) -> None:
+        """Power-on: initial state, tick 0, the noise sequence from its seed."""
+        self.x = self.x0
+        self.tick = 0
+        self.sensors.reset()
+
+    def read(self) -> tuple[int, int, int, int]:
+        """``(enc_yaw, enc_pitch, tacho_tail, tacho_main)`` counts now."""
+        return self.sensors.read(self.x)
+
+    def advance(self, u_tail_v: float, u_main_v: float) -> None:
+        """Integrate one tick with the input held (V)."""
+        self.x = rk4_step(self.x, u_tail_v, u_main_v, self.Ts, self._rhs,
+                          self.schedule.active(self.tick * self.Ts), self.substeps)
+        self.tick += 1
