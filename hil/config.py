@@ -27,7 +27,7 @@ import yaml
 from hil.errors import ConfigError
 
 __all__ = ["Config", "load_config", "parse_override", "SCHEMA", "DEFAULT_SCENARIO",
-           "preset_names", "iter_schema"]
+           "preset_names", "iter_schema", "schema_markdown"]
 
 DEFAULT_SCENARIO = "paper_sim1.yaml"
 
@@ -635,3 +635,23 @@ def _check_semantics(cfg: Config) -> None:
             raise ConfigError(key, f"expected [low, high] with low < high, got {[lo, hi]}")
     if cfg.ticks < 1:
         raise ConfigError("scenario.duration_s", "shorter than one tick")
+
+
+def schema_markdown() -> str:
+    """The table of every config key for ``docs/config.md`` (a test keeps the doc in sync)."""
+    rows = ["| key | type | default | meaning |", "|---|---|---|---|"]
+
+    def esc(text: str) -> str:
+        return text.replace("|", "\\|")
+
+    for key, f in iter_schema():
+        if isinstance(f, Tagged):
+            rows.append(f"| `{key}.kind` | one of {', '.join(f.kinds)} | `{f.default_kind}` | "
+                        f"{esc(f.doc)} |")
+        elif isinstance(f, ListOf):
+            rows.append(f"| `{key}` | list; each item has `kind`: {', '.join(f.kinds)} | `[]` | "
+                        f"{esc(f.doc)} |")
+        else:
+            default = "required" if f.default is None else f"`{f.default!r}`"
+            rows.append(f"| `{key}` | {esc(f.kind())} | {default} | {esc(f.doc)} |")
+    return "\n".join(rows) + "\n"
