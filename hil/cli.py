@@ -18,6 +18,7 @@ __all__ = ["main"]
 COMMAND_MODULES = [
     "hil.commands.simulate",
     "hil.commands.check",
+    "drivers.cli_emulate",
 ]
 
 

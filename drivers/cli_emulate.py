@@ -1,0 +1,130 @@
+"""``hil emulate`` and ``hil fake-device``: a plant emulator device on a pty or TCP port.
+
+``hil emulate [--pty | --tcp PORT] [--lockstep | --free-run] [CONFIG]`` serves the TRMS
+plant of CONFIG behind the device core; ``hil fake-device ... --fault NAME=VALUE`` serves the
+same core with fault-injection switches (``drivers.fake``). The first line on stdout is what a
+host opens: the pty path, or the ``socket://127.0.0.1:PORT`` URL. Both run until SIGINT or
+SIGTERM and then close the port and exit 0.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+
+from drivers.device import DeviceCore, PlantPort
+from drivers.emulator import Endpoint, PtyLink, TcpLink, serve
+from drivers.fake import FakeDevice, parse_faults
+from drivers.integrator_plant import IntegratorPlant
+from hil.commands.common import add_config_args
+from hil.errors import UsageError
+
+__all__ = ["add_parser", "run"]
+
+_INTEGRATOR_TICK_US = 1000
+
+
+def add_parser(sub) -> None:
+    """Register ``emulate`` and ``fake-device`` on the ``hil`` sub-command parser."""
+    for name, fake in (("emulate", False), ("fake-device", True)):
+        what = ("a fake rig device with fault injection" if fake
+                else "the TRMS rig as a device (plant emulator)")
+        p = sub.add_parser(
+            name, help=f"serve {what} on a pty or TCP port",
+            description=f"Serve {what} speaking the wire protocol (docs/protocol.md) on a "
+            "pseudo-terminal or on TCP 127.0.0.1. Prints the pty path or the socket:// URL "
+            "on the first stdout line; runs until Ctrl-C or SIGTERM.")
+        link = p.add_mutually_exclusive_group()
+        link.add_argument("--pty", action="store_true",
+                          help="serve on a new pseudo-terminal (the default)")
+        link.add_argument("--tcp", type=int, metavar="PORT",
+                          help="serve on 127.0.0.1:PORT (0: any free port)")
+        timing = p.add_mutually_exclusive_group()
+        timing.add_argument("--lockstep", action="store_true",
+                            help="tick k+1 only once the command answering sample k arrived")
+        timing.add_argument("--free-run", action="store_true",
+                            help="tick on the device's own clock, like hardware (the default)")
+        add_config_args(p, optional=True)
+        p.add_argument("--plant", choices=("trms", "integrator"), default="trms",
+                       help="trms: the TRMS model of CONFIG (default); integrator: a double "
+                       "integrator per axis at 1 kHz, for protocol work")
+        if fake:
+            p.add_argument("--fault", dest="faults", action="append", default=[],
+                           metavar="NAME=VALUE",
+                           help="a fault switch, e.g. corrupt=0.05, drop=0.01, reboot_at_s=5, "
+                           "silent_at_s=10, version=2, stuck=enc_pitch (repeatable; "
+                           "docs/protocol.md lists them)")
+        p.set_defaults(func=run, fake=fake)
+
+
+def _plant(args) -> tuple[PlantPort, int, str]:
+    """The plant, its tick period (µs) and a description."""
+    if args.plant == "integrator":
+        if args.config is not None or args.overrides:
+            raise UsageError("--plant integrator takes no CONFIG or --set")
+        plant = IntegratorPlant(tick_period_s=_INTEGRATOR_TICK_US / 1e6)
+        return plant, _INTEGRATOR_TICK_US, "double-integrator plant"
+    from hil.config import load_config
+    from hil.sim_device import TrmsPlantPort
+
+    cfg = load_config(args.config, args.overrides)
+    return (TrmsPlantPort.from_config(cfg), round(cfg.sample_time_s * 1e6),
+            f"TRMS plant of {cfg.name}")
+
+
+def run(args) -> int:
+    """Serve until SIGINT/SIGTERM; 0 on a clean stop."""
+    name = "fake-device" if args.fake else "emulate"
+    if args.tcp is not None and not 0 <= args.tcp <= 65535:
+        raise UsageError(f"--tcp {args.tcp}: a port is within 0..65535")
+    plant, tick_us, what = _plant(args)
+    options = dict(lockstep=args.lockstep, min_tick_period_us=tick_us,
+                   max_tick_period_us=tick_us)
+    device: Endpoint
+    if args.fake:
+        try:
+            faults = parse_faults(args.faults)
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
+        device = FakeDevice(plant, faults, **options)
+    else:
+        device = DeviceCore(plant, **options)  # type: ignore[arg-type]
+
+    link: PtyLink | TcpLink
+    if args.tcp is not None:
+        try:
+            link = TcpLink.open(args.tcp)
+        except OSError as exc:
+            raise UsageError(f"--tcp {args.tcp}: cannot listen on 127.0.0.1 "
+                             f"({exc.strerror})") from None
+        where = link.url
+    else:
+        link = PtyLink.open()
+        where = link.path
+    stop_r, stop_w = os.pipe()
+    os.set_blocking(stop_w, False)
+
+    def stop(signum: int, frame: object) -> None:
+        try:
+            os.write(stop_w, b"x")
+        except BlockingIOError:
+            pass
+
+    previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        print(where, flush=True)
+        mode = "lockstep" if args.lockstep else "free-run"
+        print(f"hil {name}: {mode} device, {what}, {tick_us} µs ticks, on {where} "
+              "(Ctrl-C to stop)", file=sys.stderr, flush=True)
+        serve(device, link, stop_r)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        link.close()
+        os.close(stop_r)
+        os.close(stop_w)
+    print(f"hil {name}: stopped ({link.dropped_bytes} bytes dropped while no host read)",
+          file=sys.stderr, flush=True)
+    return 0
+
