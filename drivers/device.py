@@ -111,6 +111,11 @@ class PlantPort(Protocol):
     def advance(self, u_tail_v: float, u_main_v: float) -> None:
         """Integrate one tick with these voltages (V) held."""
 
+    def start(self) -> None:
+        """The outputs went live (a successful ARM). An emulated rig starts its scenario here
+        (initial state, scenario time 0), so that a run's samples do not depend on how long
+        the host took between CONFIGURE and ARM; a real rig has nothing to do."""
+
 
 class DeviceCore:
     """The bridge's protocol state machine around a plant (sans-I/O).
@@ -466,6 +471,7 @@ class DeviceCore:
                 self._faults = 0
             self._armed = True
             self._state = DeviceState.ARMED
+            self.plant.start()
             self._cmd_seq = msg.seq
             self._cmd_tail = self._cmd_main = 0
             self._new_cmd = False

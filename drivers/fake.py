@@ -145,6 +145,9 @@ class _FaultyPlant:
     def advance(self, u_tail_v: float, u_main_v: float) -> None:
         self._plant.advance(u_tail_v, u_main_v)
 
+    def start(self) -> None:
+        self._plant.start()
+
     def read(self) -> tuple[int, int, int, int]:
         values = list(self._plant.read())
         f, t = self._fake.faults, self._fake.time_s

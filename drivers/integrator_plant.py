@@ -52,6 +52,9 @@ class IntegratorPlant:
         self.rates = [0.0, 0.0]
         self.inputs = (0.0, 0.0)
 
+    def start(self) -> None:
+        """Nothing: the stand-in has no scenario to start."""
+
     def read(self) -> tuple[int, int, int, int]:
         """``(enc_yaw, enc_pitch, tacho_tail, tacho_main)`` counts."""
         per_rad = self.encoder_counts_per_rev / (2.0 * math.pi)

@@ -7,8 +7,8 @@ from __future__ import annotations
 import math
 
 from hil.config import Config
-from hil.dobc import DobcController
 from hil.disturbances import ExternalTorque, LossOfEffectiveness, Schedule
+from hil.dobc import DobcController
 from hil.errors import ConfigError
 from hil.estimator import TrmsEstimator
 from hil.plant import NO_DISTURBANCE, RotorMap, TrmsParams, make_rhs
@@ -89,7 +89,8 @@ def estimator(cfg: Config) -> TrmsEstimator:
                          e["tacho_blend_per_s"],
                          (p.tail.time_constant_s, p.main.time_constant_s),
                          (p.tail.speed_gain, p.main.speed_gain),
-                         deadband_rad=e["deadband_counts"] * 2 * math.pi / cfg["sensors.encoder_counts_per_rev"])
+                         deadband_rad=e["deadband_counts"] * 2 * math.pi
+                         / cfg["sensors.encoder_counts_per_rev"])
 
 
 def sensor_scales(cfg: Config) -> SensorScales:

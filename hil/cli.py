@@ -19,6 +19,8 @@ COMMAND_MODULES = [
     "hil.commands.simulate",
     "hil.commands.check",
     "drivers.cli_emulate",
+    "hil.commands.dry_run",
+    "hil.commands.run",
 ]
 
 

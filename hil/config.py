@@ -141,7 +141,8 @@ class Points(Field):
 
     def check(self, value):
         if not isinstance(value, list) or not value:
-            raise ValueError(f"expected a non-empty list of [t_s, yaw_deg, pitch_deg], got {value!r}")
+            raise ValueError("expected a non-empty list of [t_s, yaw_deg, pitch_deg], "
+                             f"got {value!r}")
         out, last = [], -math.inf
         for p in value:
             if (not isinstance(p, list | tuple) or len(p) != 3
@@ -302,6 +303,18 @@ SCHEMA: dict = {
         "tacho_rad_s_per_count": Number(0.1, "rotor speed per tacho count (rad/s)", lo=0,
                                         lo_open=True),
         "tacho_noise_rad_s": Number(2.0, "tacho noise, standard deviation (rad/s)", lo=0),
+    },
+    "runtime": {
+        "link_timeout_ms": Number(100.0, "no sample for this long: the link is lost (ms)", lo=1),
+        "handshake_timeout_ms": Number(1000.0, "wait for each handshake answer (ms)", lo=1),
+        "watchdog_ms": Number(20.0, "device watchdog: no valid command for this long and "
+                              "the outputs go to 0 V, latched (ms)", lo=0, lo_open=True),
+        "max_consecutive_lost_samples": Number(50, "abort after this many samples in a row "
+                                               "lost or skipped", lo=1, integer=True),
+        "max_bad_frame_fraction": Number(0.01, "abort when more than this fraction of the "
+                                         "frames of one second are bad", lo=0, hi=1),
+        "warn_bad_frame_fraction": Number(0.001, "warn above this fraction of bad frames per "
+                                          "second", lo=0, hi=1),
     },
     "limits": {
         "yaw_deg": Vector([-170.0, 170.0], "soft limits of yaw (deg): outside, the run aborts"),
@@ -574,7 +587,8 @@ def load_config(path: str | Path | None = None, overrides: Iterable[str] = (),
     """
     overrides = tuple(overrides)
     if data is not None:
-        raw_file, where, text, near, src = copy.deepcopy(data), "the recorded config", "", None, None
+        raw_file, where, text = copy.deepcopy(data), "the recorded config", ""
+        near, src = None, None
     else:
         file = Path(path) if path is not None else _configs_dir() / DEFAULT_SCENARIO
         key = str(path) if path is not None else "default scenario"

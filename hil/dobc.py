@@ -209,7 +209,8 @@ class DobcController:
                  u_min: Vec, u_max: Vec, params: object = None,
                  observer_input: str = "realised", saturation_compensation: bool = True):
         if observer_input not in ("realised", "virtual"):
-            raise ValueError(f"observer_input must be 'realised' or 'virtual', got {observer_input!r}")
+            raise ValueError("observer_input must be 'realised' or 'virtual', "
+                             f"got {observer_input!r}")
         for s, nxt in zip(steps, steps[1:]):
             if s.n != nxt.n:
                 raise ValueError("the system must be square: every step has the same dimension")

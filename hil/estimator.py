@@ -38,11 +38,11 @@ def observer_gain(Ts: float, bandwidth_rad_s: float) -> tuple[float, float, floa
     H = np.array([[1.0, 0.0, 0.0]])
     lam = math.exp(-bandwidth_rad_s * Ts)
     C = H @ F
-    O = np.vstack([C, C @ F, C @ F @ F])
-    I = np.eye(3)
-    phi = (F - lam * I) @ (F - lam * I) @ (F - lam * I)
-    K = phi @ np.linalg.solve(O, np.array([0.0, 0.0, 1.0]))
-    eig = np.linalg.eigvals((I - np.outer(K, H)) @ F)
+    obs = np.vstack([C, C @ F, C @ F @ F])
+    eye = np.eye(3)
+    phi = (F - lam * eye) @ (F - lam * eye) @ (F - lam * eye)
+    K = phi @ np.linalg.solve(obs, np.array([0.0, 0.0, 1.0]))
+    eig = np.linalg.eigvals((eye - np.outer(K, H)) @ F)
     if not np.allclose(eig, lam, atol=1e-3):  # pragma: no cover - a numerical guard
         raise ArithmeticError(f"observer pole placement failed: {eig}")
     return float(K[0]), float(K[1]), float(K[2])

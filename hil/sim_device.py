@@ -48,6 +48,11 @@ class TrmsPlantPort:
         self.tick = 0
         self.sensors.reset()
 
+    def start(self) -> None:
+        """ARM: the scenario starts (the emulated beam is released at its initial state, time
+        0, noise from the seed), so a dry run's samples match ``hil simulate``'s."""
+        self.reset()
+
     def read(self) -> tuple[int, int, int, int]:
         """``(enc_yaw, enc_pitch, tacho_tail, tacho_main)`` counts now."""
         return self.sensors.read(self.x)

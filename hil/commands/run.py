@@ -1,0 +1,43 @@
+"""``hil run``: the scenario on the rig (or any device) at a serial port."""
+
+from __future__ import annotations
+
+import sys
+
+from hil.commands.common import add_config_args, add_report_args, load_from_args
+from hil.commands.running import execute
+from hil.errors import UsageError
+from hil.runtime.backends import open_backend
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "run", help="run a scenario on the rig at a serial port",
+        description="Run the scenario on the TRMS at PORT (a serial device path, a pyserial "
+        "URL such as socket://127.0.0.1:PORT, or the pty path printed by hil emulate). Asks "
+        "for confirmation before arming the motors unless --yes. Motors go to 0 V on every way "
+        "out. Exit 0 ran, 2 bad config or usage, 1 the run failed, 130 interrupted.")
+    add_config_args(p)
+    p.add_argument("--port", required=True, help="serial port path or pyserial URL")
+    p.add_argument("--baud", type=int, default=921600, help="baud rate (default 921600)")
+    p.add_argument("--yes", action="store_true", help="arm without asking")
+    add_report_args(p)
+    p.set_defaults(func=run)
+
+
+def _confirm(port: str) -> None:
+    if not sys.stdin.isatty():
+        raise UsageError("refusing to arm the motors without confirmation: stdin is not a "
+                         "terminal; pass --yes")
+    answer = input(f"Arm the TRMS motors on {port}? Stand clear of the rotors. [y/N] ")
+    if answer.strip().lower() not in ("y", "yes"):
+        raise UsageError("not armed: the answer was not yes")
+
+
+def run(args) -> int:
+    cfg = load_from_args(args)
+    port = args.port
+    url = port if "://" in port else f"serial://{port}?baud={args.baud}"
+    if not args.yes:
+        _confirm(port)
+    return execute(cfg, open_backend(url, cfg), args, "run")

@@ -1,0 +1,72 @@
+"""What ``dry-run`` and ``run`` share: signals, the live progress line, the report."""
+
+from __future__ import annotations
+
+import math
+import signal
+import sys
+import time
+
+from hil.commands.common import print_report, windows_from_args
+from hil.config import Config
+from hil.errors import UsageError
+from hil.runtime.backends import Backend
+from hil.runtime.runner import Runner
+
+__all__ = ["execute"]
+
+
+class _Progress:
+    """A live line on a terminal: time, tracking error, lateness, errors."""
+
+    def __init__(self, cfg: Config, stream):
+        self.stream = stream
+        self.Ts = cfg.sample_time_s
+        self.duration = cfg["scenario.duration_s"]
+        self.t0 = time.monotonic()
+
+    def __call__(self, k: int, res) -> None:
+        tr = res.trace
+        e = tr.ref[k] - tr.meas[k]
+        late = res.lateness_us[max(0, k - 250): k + 1]
+        self.stream.write(
+            f"\r  t {k * self.Ts:6.2f}/{self.duration:g} s  err yaw {math.degrees(e[0]):+7.3f}° "
+            f"pitch {math.degrees(e[1]):+7.3f}°  "
+            f"late {float(late.max()) if late.size else 0:6.0f} µs"
+            f"  missed {res.missed_ticks}  stale {res.stale_commands}  ")
+        self.stream.flush()
+
+    def done(self) -> None:
+        self.stream.write("\n")
+        self.stream.flush()
+
+
+def _sigterm(signum, frame):
+    raise KeyboardInterrupt("SIGTERM")
+
+
+def execute(cfg: Config, backend: Backend, args, command: str) -> int:
+    """Run ``cfg`` on ``backend``, print the report, return the exit code."""
+    windows = windows_from_args(args)
+    if cfg["sensors.ideal"]:
+        backend.close()
+        raise UsageError("sensors.ideal: true needs the true plant state, which only hil "
+                         "simulate has; a device reports encoder and tacho counts")
+    progress = _Progress(cfg, sys.stderr) if sys.stderr.isatty() and not args.json else None
+    previous = signal.signal(signal.SIGTERM, _sigterm)
+    try:
+        runner = Runner(cfg, backend.transport, progress=progress)
+        result = runner.run()
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        backend.close()
+        if progress is not None:
+            progress.done()
+    rep = result.report(windows, cfg["plant.input_limit_v"], cfg.name)
+    rep["backend"] = backend.url
+    rep["device"] = result.device
+    print_report(rep, args.json)
+    if result.failure is not None:
+        print(f"hil {command}: run failed: {result.failure}", file=sys.stderr)
+        return result.failure.exit_code
+    return 0

@@ -1,0 +1,137 @@
+"""Backends chosen by a URL-like string: one factory, ``open_backend``.
+
+| string | backend |
+|---|---|
+| ``serial:///dev/ttyUSB0?baud=921600`` | the rig (or any device) on a serial port |
+| ``/dev/ttyUSB0``, ``/dev/pts/7`` | the same, default baud 921600 |
+| ``socket://127.0.0.1:PORT``, ``loop://``, ``rfc2217://…`` | any pyserial URL |
+| ``emulator://?mode=lockstep`` / ``free-run`` | ``hil emulate`` spawned as a child on a pty |
+| ``inproc://emulator?mode=lockstep`` / ``free-run`` | the emulator's device core in this process |
+| ``inproc://fake?corrupt=0.05&…`` | the fake device in this process, with fault switches |
+
+Every backend speaks the wire protocol through the same codec; ``hil simulate`` is the one
+path that skips it.
+"""
+
+from __future__ import annotations
+
+import selectors
+import subprocess
+import sys
+from dataclasses import dataclass, field
+from urllib.parse import parse_qsl, urlsplit
+
+from hil.config import Config
+from hil.errors import UsageError
+from hil.runtime.transport import DeviceTransport, LinkLost, SerialTransport
+
+__all__ = ["Backend", "open_backend", "EMULATOR_START_TIMEOUT_S"]
+
+EMULATOR_START_TIMEOUT_S = 15.0
+
+
+@dataclass
+class Backend:
+    """An open transport and what to clean up after it."""
+
+    url: str
+    transport: object
+    child: subprocess.Popen | None = None
+    info: dict = field(default_factory=dict)
+
+    def close(self) -> None:
+        try:
+            self.transport.close()
+        finally:
+            if self.child is not None:
+                _stop_child(self.child)
+
+
+def _stop_child(child: subprocess.Popen) -> None:
+    if child.poll() is None:
+        child.terminate()
+        try:
+            child.wait(timeout=3)
+        except subprocess.TimeoutExpired:
+            child.kill()
+            child.wait()
+
+
+def _mode(query: dict, url: str) -> bool:
+    mode = query.pop("mode", "lockstep")
+    if mode not in ("lockstep", "free-run"):
+        raise UsageError(f"{url}: mode is lockstep or free-run, got {mode!r}")
+    return mode == "lockstep"
+
+
+def spawn_emulator(cfg: Config, lockstep: bool) -> tuple[subprocess.Popen, str]:
+    """Start ``hil emulate --pty`` on the same config; returns the child and its pty path."""
+    cmd = [sys.executable, "-m", "hil", "emulate", "--pty",
+           "--lockstep" if lockstep else "--free-run"]
+    if cfg.source is not None:
+        cmd.append(cfg.source)
+    for o in cfg.overrides:
+        cmd += ["--set", o]
+    child = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             stdin=subprocess.DEVNULL, text=True)
+    sel = selectors.DefaultSelector()
+    sel.register(child.stdout, selectors.EVENT_READ)
+    ready = sel.select(EMULATOR_START_TIMEOUT_S)
+    sel.close()
+    line = child.stdout.readline().strip() if ready else ""
+    if not line:
+        _stop_child(child)
+        err = child.stderr.read().strip().splitlines()
+        raise LinkLost("the emulator did not start: " + (err[-1] if err else "no output within "
+                       f"{EMULATOR_START_TIMEOUT_S:g} s"))
+    return child, line
+
+
+def open_backend(url: str, cfg: Config) -> Backend:
+    """Open the backend named by ``url`` for a run of ``cfg``; raises ``UsageError`` for a
+    string it does not understand and ``LinkLost`` when the port cannot be opened."""
+    parts = urlsplit(url)
+    query = dict(parse_qsl(parts.query))
+    if parts.scheme == "serial":
+        path = parts.path or parts.netloc
+        baud = query.get("baud", "921600")
+        if not baud.isdigit():
+            raise UsageError(f"{url}: baud must be a number, got {baud!r}")
+        return Backend(url, SerialTransport(path, int(baud)))
+    if parts.scheme in ("socket", "loop", "rfc2217", "spy", "hwgrep", "alt"):
+        return Backend(url, SerialTransport(url))
+    if parts.scheme == "" and url.startswith("/"):
+        return Backend(url, SerialTransport(url))
+    if parts.scheme == "emulator":
+        lockstep = _mode(query, url)
+        child, path = spawn_emulator(cfg, lockstep)
+        try:
+            transport = SerialTransport(path)
+        except LinkLost:
+            _stop_child(child)
+            raise
+        return Backend(url, transport, child, {"emulator_pid": child.pid, "pty": path})
+    if parts.scheme == "inproc":
+        from drivers.device import DeviceCore
+        from hil.sim_device import TrmsPlantPort
+
+        lockstep = _mode(query, url)
+        plant = TrmsPlantPort.from_config(cfg)
+        tick_us = round(cfg.sample_time_s * 1e6)
+        options = dict(lockstep=lockstep, min_tick_period_us=tick_us, max_tick_period_us=tick_us)
+        if parts.netloc == "emulator":
+            device = DeviceCore(plant, **options)
+        elif parts.netloc == "fake":
+            from drivers.fake import FakeDevice, parse_faults
+
+            try:
+                faults = parse_faults([f"{k}={v}" for k, v in query.items()])
+            except ValueError as exc:
+                raise UsageError(f"{url}: {exc}") from None
+            device = FakeDevice(plant, faults, **options)
+        else:
+            raise UsageError(f"{url}: inproc:// takes emulator or fake")
+        return Backend(url, DeviceTransport(device, virtual=lockstep))
+    raise UsageError(f"unknown backend {url!r}: expected a serial port path, serial://PATH?baud=N, "
+                     "a pyserial URL (socket://HOST:PORT), emulator://?mode=lockstep|free-run or "
+                     "inproc://emulator|fake")

@@ -1,0 +1,381 @@
+"""The run loop: session lifecycle, the per-tick path, and the safe state on every way out.
+
+Lifecycle (``Runner.phase``)::
+
+    connect -> handshake -> configure -> arm -> running -> stopping -> done
+                                   \\____________\\__________\\-> fault (after stopping)
+
+Per tick, paced by the device's sample stream (the device owns the tick):
+
+    wait for bytes (select) -> deframe -> newest SAMPLE k -> estimate -> control
+    -> COMMAND k out -> bookkeeping into preallocated arrays
+
+Older samples found in the same read are skipped and counted as missed (never burst).
+Nothing in the tick blocks except the wait for the next sample, allocates beyond small
+tuples, or touches the disk; recording hands packed bytes to another process.
+
+On every way out — normal end, a fault bit, a soft limit, too many lost samples or bad
+frames, link loss, an exception, Ctrl-C, SIGTERM — ``_safe_stop`` commands 0 V and DISARMs
+while the link is still open, then closes it. The device's watchdog is the second line: if the
+host dies outright the outputs go to 0 V within the watchdog time.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from drivers.codec import Mode, Sample, Status, seq_diff
+from drivers.host import HostSession, LinkState
+from hil.config import Config
+from hil.errors import RunError
+from hil.pipeline import ControlPipeline
+from hil.report import RunTrace, make_report
+from hil.runtime.transport import LinkLost
+from hil.sensors import SensorScales, mv_to_volts
+from hil.simulate import SafetyLimits
+
+__all__ = ["Runner", "RunResult", "Interrupted"]
+
+
+class Interrupted(RunError):
+    """Ctrl-C or SIGTERM: stopped safely on request."""
+
+    exit_code = 130
+
+
+@dataclass
+class RunResult:
+    """What a run leaves: the trace, timing arrays, counters, events, and how it ended."""
+
+    trace: RunTrace
+    lateness_us: np.ndarray
+    compute_us: np.ndarray
+    missed_ticks: int = 0
+    stale_commands: int = 0
+    samples_lost: int = 0
+    link: dict = field(default_factory=dict)
+    device: dict = field(default_factory=dict)
+    events: list = field(default_factory=list)
+    failure: RunError | None = None
+    phase: str = "done"
+
+    def report(self, windows, limit_v: float, scenario: str) -> dict:
+        rep = make_report(self.trace, windows, limit_v, scenario)
+        n = self.trace.n
+        late = self.lateness_us[:n]
+        rep["timing"] = {
+            "lateness_us_p50": _pct(late, 50), "lateness_us_p99": _pct(late, 99),
+            "lateness_us_p999": _pct(late, 99.9),
+            "compute_us_p50": _pct(self.compute_us[:n], 50),
+            "compute_us_p99": _pct(self.compute_us[:n], 99),
+            "missed_ticks": self.missed_ticks, "stale_commands": self.stale_commands,
+        }
+        rep["link"] = dict(self.link)
+        if self.failure is not None:
+            rep["failed"] = str(self.failure)
+        rep["phase"] = self.phase
+        return rep
+
+
+def _pct(a: np.ndarray, q: float) -> float | None:
+    return round(float(np.percentile(a, q)), 1) if a.size else None
+
+
+class Runner:
+    """One run of ``cfg`` against a device behind ``transport``.
+
+    Parameters
+    ----------
+    cfg : Config
+        The resolved config; ``runtime.*`` keys set the link timeout, watchdog and limits.
+    transport : SerialTransport or DeviceTransport
+        An open byte pipe to the device.
+    on_tick : callable, optional
+        ``on_tick(k, pipeline, sample, timing)`` after each tick's command went out
+        (recording). ``timing`` is ``(t_rx_ns, compute_ns, lateness_ns, missed)``.
+    on_event : callable, optional
+        ``on_event(level, name, message)`` for state changes, warnings and faults.
+    progress : callable, optional
+        ``progress(k, result)`` about four times a second, for a live line on a terminal.
+    session_id : int
+        The session's id (random in production; fixed in tests for reproducible bytes).
+    """
+
+    def __init__(self, cfg: Config, transport, *, on_tick: Callable | None = None,
+                 on_event: Callable | None = None, progress: Callable | None = None,
+                 session_id: int = 1):
+        self.cfg = cfg
+        self.transport = transport
+        self.on_tick = on_tick
+        self.on_event = on_event
+        self.progress = progress
+        self.session = HostSession(session_id)
+        self.pipe = ControlPipeline(cfg)
+        self.limits = SafetyLimits(cfg)
+        rt = cfg["runtime"]
+        self.link_timeout_s = rt["link_timeout_ms"] / 1000.0
+        self.handshake_timeout_s = rt["handshake_timeout_ms"] / 1000.0
+        self.watchdog_us = int(rt["watchdog_ms"] * 1000)
+        self.max_lost = rt["max_consecutive_lost_samples"]
+        self.max_bad_fraction = rt["max_bad_frame_fraction"]
+        self.warn_bad_fraction = rt["warn_bad_frame_fraction"]
+        self.phase = "connect"
+        self._last_ref = None
+
+    # --- events ----------------------------------------------------------------------------
+
+    def _event(self, level: str, name: str, message: str) -> None:
+        self.result.events.append((time.time_ns(), level, name, message))
+        if self.on_event is not None:
+            self.on_event(level, name, message)
+
+    def _set_phase(self, phase: str) -> None:
+        self.phase = phase
+        self._event("info", "phase", phase)
+
+    # --- the session -----------------------------------------------------------------------
+
+    def _exchange_until(self, ok: Callable[[], bool], what: str, timeout_s: float) -> None:
+        """Read and feed until ``ok()`` or the session is refused/lost, or ``timeout_s``."""
+        end = time.monotonic() + timeout_s
+        s = self.session
+        while not ok():
+            if s.state in (LinkState.REFUSED, LinkState.LOST):
+                raise RunError(f"{what}: {s.reason}")
+            if s.last_nack is not None and s.state in (LinkState.OPEN, LinkState.READY) \
+                    and s.reason:
+                raise RunError(f"{what}: {s.reason}")
+            left = end - time.monotonic()
+            if left <= 0:
+                raise LinkLost(f"{what}: no answer from the device within "
+                               f"{timeout_s * 1000:.0f} ms")
+            s.feed(self.transport.read(min(left, 0.05)))
+
+    def _open(self) -> None:
+        s, tr = self.session, self.transport
+        self._set_phase("handshake")
+        tr.write(s.hello())
+        self._exchange_until(lambda: s.state is LinkState.OPEN, "handshake",
+                             self.handshake_timeout_s)
+        ident = s.identity
+        self.result.device = {
+            "proto": f"{ident.proto_major}.{ident.proto_minor}",
+            "firmware": f"{ident.firmware_version >> 16}."
+                        f"{(ident.firmware_version >> 8) & 0xFF}.{ident.firmware_version & 0xFF}",
+            "device_uid": f"0x{ident.device_uid:016x}", "reset_cause": int(ident.reset_cause),
+            **getattr(tr, "describe", dict)(),
+        }
+        self._set_phase("configure")
+        rate = self.cfg["scenario.rate_hz"]
+        period_us = int(round(1e6 / rate))
+        tr.write(s.configure(period_us, self.watchdog_us,
+                             int(round(self.cfg["plant.input_limit_v"] * 1000))))
+        self._exchange_until(lambda: s.state is LinkState.READY, "configure",
+                             self.handshake_timeout_s)
+        rep = s.config
+        if rep.tick_period_us != period_us:
+            raise RunError(f"configure: the device runs at {rep.tick_period_us} µs per tick, "
+                           f"the config asks {period_us} µs (scenario.rate_hz = {rate:g})")
+        # Scale factors travel once, in the config report: the device is the authority.
+        scales = SensorScales(rep.enc_yaw_counts_per_rev, rep.tacho_tail_nrad_s_per_count / 1e9)
+        if scales != self.pipe.scales:
+            self._event("warning", "scales", f"device scale factors {scales} differ from the "
+                        f"config's {self.pipe.scales}; using the device's")
+            self.pipe.scales = scales
+        self.result.device.update({
+            "tick_period_us": rep.tick_period_us, "watchdog_us": rep.watchdog_us,
+            "voltage_limit_mv": rep.voltage_limit_mv, "mode": int(rep.mode),
+            "delay_ticks": rep.delay_ticks})
+        self._lockstep = rep.mode == Mode.LOCKSTEP
+        self._set_phase("arm")
+        tr.write(s.arm(clear_faults=False))
+        self._exchange_until(lambda: s.state is LinkState.ARMED, "arm", self.handshake_timeout_s)
+        if self._lockstep and s.last_sample is not None:
+            # A lockstep device ticks on the command answering its last sample.
+            tr.write(s.command(s.last_sample.seq, 0, 0))
+            self._last_ref = s.last_sample.seq
+
+    def _safe_stop(self) -> None:
+        """0 V and DISARM while the link is open, then close it. Never raises."""
+        s, tr = self.session, self.transport
+        self.phase = "stopping"
+        try:
+            if s.state not in (LinkState.CLOSED, LinkState.REFUSED):
+                ref = self._last_ref if self._last_ref is not None else (
+                    s.last_sample.seq if s.last_sample is not None else 0)
+                tr.write(s.command(ref, 0, 0))
+                tr.write(s.disarm())
+                end = time.monotonic() + 0.2
+                while s.state in (LinkState.ARMED, LinkState.ARMING, LinkState.FAULTED) \
+                        and time.monotonic() < end:
+                    s.feed(tr.read(0.02))
+        except Exception:  # the link may be gone; the device watchdog covers that case
+            pass
+        finally:
+            tr.close()
+        self.result.commanded_zero = True
+
+    # --- the loop --------------------------------------------------------------------------
+
+    def run(self) -> RunResult:
+        """Run the scenario; returns the result (``result.failure`` set if it failed)."""
+        cfg = self.cfg
+        ticks = cfg.ticks
+        self.result = RunResult(RunTrace.allocate(ticks, cfg["scenario.rate_hz"]),
+                                np.zeros(ticks), np.zeros(ticks))
+        try:
+            self._open()
+            self._set_phase("running")
+            self._loop(ticks)
+            self.result.phase = "done"
+        except KeyboardInterrupt as exc:
+            self.result.failure = Interrupted(f"interrupted ({exc or 'Ctrl-C'}) at phase "
+                                              f"{self.phase}; motors commanded to 0 V")
+            self.result.phase = "interrupted"
+        except RunError as exc:
+            self.result.failure = exc
+            self.result.phase = "fault"
+        except Exception as exc:  # a bug: still leave the rig safe, then report it
+            self.result.failure = RunError(f"internal error at phase {self.phase}: "
+                                           f"{type(exc).__name__}: {exc}")
+            self.result.failure.__cause__ = exc
+            self.result.phase = "fault"
+        finally:
+            self._safe_stop()
+        if self.result.failure is not None:
+            self._event("error", "fault", str(self.result.failure))
+        self._finish_counters()
+        return self.result
+
+    def _finish_counters(self) -> None:
+        c = self.session.counters
+        self.result.samples_lost = self.session.samples_lost
+        self.result.link = {"frames": c.frames, "bad_frames": c.errors, "cobs": c.cobs,
+                            "length": c.length, "crc": c.crc, "unknown": c.unknown,
+                            "overflow": c.overflow, "samples_lost": self.session.samples_lost,
+                            "samples_out_of_order": self.session.samples_out_of_order}
+
+    def _loop(self, ticks: int) -> None:
+        s, tr, pipe, res = self.session, self.transport, self.pipe, self.result
+        tr_arr = res.trace
+        t_arr, ref_arr, meas_arr, ureq_arr, ucmd_arr = (tr_arr.t, tr_arr.ref, tr_arr.meas,
+                                                         tr_arr.u_req, tr_arr.u_cmd)
+        late_arr, comp_arr = res.lateness_us, res.compute_us
+        Ts = self.cfg.sample_time_s
+        clock = time.perf_counter_ns
+        limits = self.limits
+        timeout = self.link_timeout_s
+        last_k = -1
+        last_seq = 0
+        min_offset = None
+        next_progress = 0
+        progress_every = max(1, int(0.25 / Ts))
+        check_every = max(1, int(1.0 / Ts))
+        next_check = check_every
+        frames_mark = errors_mark = 0
+        last_rx = time.monotonic()
+        while True:
+            data = tr.read(timeout)
+            t_rx = clock()
+            if not data:
+                if time.monotonic() - last_rx > timeout:
+                    raise LinkLost(f"no sample for {timeout * 1000:.0f} ms "
+                                   f"(runtime.link_timeout_ms): the link is lost")
+                continue
+            msgs = s.feed(data)
+            state = s.state
+            if state is not LinkState.ARMED:
+                if state is LinkState.FAULTED:
+                    raise RunError(f"device fault: {_fault_text(s)}")
+                if state is LinkState.LOST:
+                    raise LinkLost(f"device lost: {s.reason}")
+            sample = None
+            for m in msgs:
+                if type(m) is Sample:
+                    sample = m
+            if sample is None:
+                continue
+            last_rx = time.monotonic()
+            if not sample.status & Status.ARMED:
+                if sample.status & Status.FAULT:
+                    raise RunError(f"device fault: {_fault_text(s, sample.status)}")
+                continue  # samples streamed before the ARM took effect
+            if last_k < 0:
+                k = 0
+            else:
+                k = last_k + seq_diff(sample.seq, last_seq)
+                if k <= last_k:
+                    continue
+            last_seq = sample.seq
+            missed = (k - last_k - 1) if last_k >= 0 else 0
+            if missed:
+                res.missed_ticks += missed
+                if k - last_k - 1 > self.max_lost:
+                    raise RunError(f"{k - last_k - 1} consecutive samples lost (limit "
+                                   f"runtime.max_consecutive_lost_samples = {self.max_lost})")
+            if k >= ticks:
+                return
+            if sample.status & Status.STALE:
+                res.stale_commands += 1
+            counts = (sample.enc_yaw, sample.enc_pitch, sample.tacho_tail, sample.tacho_main)
+            mv_eff = (sample.u_tail_mv, sample.u_main_mv)
+            mv = pipe.tick(k, counts, mv_eff)
+            tr.write(s.command(sample.seq, mv[0], mv[1]))
+            self._last_ref = sample.seq
+            t_done = clock()
+            # Lateness: arrival delay relative to the best one seen (device clock aligned).
+            offset = t_rx - sample.t_us * 1000
+            if min_offset is None or offset < min_offset:
+                min_offset = offset
+            late_ns = offset - min_offset
+            si = pipe.si
+            t_arr[k] = k * Ts
+            ref_arr[k] = pipe.ref[0], pipe.ref[1]
+            meas_arr[k] = si[0], si[1]
+            ureq_arr[k] = pipe.ctl_state.u_requested
+            ucmd_arr[k] = mv_to_volts(mv[0]), mv_to_volts(mv[1])
+            late_arr[k] = late_ns / 1000.0
+            comp_arr[k] = (t_done - t_rx) / 1000.0
+            tr_arr.n = k + 1
+            if last_k >= 0 and k - last_k > 1:  # fill the skipped rows: hold the last values
+                for j in range(last_k + 1, k):
+                    t_arr[j] = j * Ts
+                    ref_arr[j], meas_arr[j] = ref_arr[last_k], meas_arr[last_k]
+                    ureq_arr[j], ucmd_arr[j] = ureq_arr[last_k], ucmd_arr[last_k]
+            last_k = k
+            if self.on_tick is not None:
+                self.on_tick(k, pipe, sample, (t_rx, t_done - t_rx, late_ns, missed))
+            xh = pipe.x_hat
+            reason = limits.check(si[0], si[1], xh[2], xh[3])
+            if reason is not None:
+                raise RunError(f"limit exceeded at t = {k * Ts:.3f} s: {reason}")
+            if k >= next_check:
+                next_check = k + check_every
+                c = s.counters
+                frames, errors = c.frames - frames_mark, c.errors - errors_mark
+                frames_mark, errors_mark = c.frames, c.errors
+                total = frames + errors
+                if total and errors / total > self.max_bad_fraction:
+                    raise RunError(f"{errors} of {total} frames bad in the last second "
+                                   f"(limit runtime.max_bad_frame_fraction = "
+                                   f"{self.max_bad_fraction:g})")
+                if total and errors / total > self.warn_bad_fraction:
+                    self._event("warning", "link", f"{errors} of {total} frames bad in the "
+                                "last second")
+            if self.progress is not None and k >= next_progress:
+                next_progress = k + progress_every
+                self.progress(k, res)
+
+
+def _fault_text(s: HostSession, status: int | None = None) -> str:
+    bits = []
+    st = status if status is not None else (s.last_sample.status if s.last_sample else 0)
+    if st & Status.WATCHDOG:
+        bits.append("watchdog expired")
+    if st & Status.FAULT and not bits:
+        bits.append("fault latched")
+    return ", ".join(bits) or s.reason or "device reported a fault"

@@ -1,0 +1,171 @@
+"""Byte transports between the host and a device.
+
+A transport moves bytes and knows nothing of frames: ``write(data)``, ``read(timeout_s)``
+(whatever arrived, ``b""`` after the timeout), ``close()``. Two kinds:
+
+- ``SerialTransport``: any pyserial port or URL (``/dev/ttyUSB0``, a pty path,
+  ``socket://127.0.0.1:PORT``, ``loop://``). Reads wait in ``select`` on the port's file
+  descriptor, so the loop sleeps until the device's sample arrives.
+- ``DeviceTransport``: a sans-I/O ``drivers.device.DeviceCore`` (the emulator core or the
+  fake device) in this process, on a *virtual* clock (lockstep: time jumps to the device's
+  next deadline, nothing sleeps) or the *wall* clock (monotonic, the device ticks in real time).
+
+A link that dies raises ``LinkLost``.
+"""
+
+from __future__ import annotations
+
+import os
+import select
+import time
+
+from hil.errors import RunError
+
+__all__ = ["LinkLost", "SerialTransport", "DeviceTransport", "ftdi_latency_ms"]
+
+
+class LinkLost(RunError):
+    """The port closed, was unplugged, or stopped answering."""
+
+
+class SerialTransport:
+    """A pyserial port, opened non-blocking.
+
+    Parameters
+    ----------
+    url : str
+        A device path or any pyserial URL.
+    baud : int
+        Baud rate (ignored by ptys and sockets).
+    """
+
+    def __init__(self, url: str, baud: int = 921600):
+        import serial  # pyserial; imported here so the core never needs it
+
+        self.url = url
+        try:
+            self._port = serial.serial_for_url(url, baudrate=baud, timeout=0, write_timeout=1.0)
+        except (serial.SerialException, ValueError, OSError) as exc:
+            raise LinkLost(f"cannot open {url}: {exc}") from None
+        self._serial_exc = serial.SerialException
+        try:
+            self._fd = self._port.fileno()
+        except Exception:  # loop:// and a few URL handlers have no descriptor
+            self._fd = None
+        try:
+            self._port.reset_input_buffer()
+        except Exception:
+            pass
+
+    def write(self, data: bytes) -> None:
+        try:
+            self._port.write(data)
+        except (self._serial_exc, OSError) as exc:
+            raise LinkLost(f"{self.url}: write failed: {exc}") from None
+
+    def read(self, timeout_s: float) -> bytes:
+        try:
+            if self._fd is not None:
+                ready, _, _ = select.select([self._fd], [], [], max(timeout_s, 0.0))
+                if not ready:
+                    return b""
+                data = self._port.read(65536)
+                if not data:
+                    raise LinkLost(f"{self.url}: the device reports readiness to read but "
+                                   "returned no data (unplugged or closed)")
+                return data
+            deadline = time.monotonic() + timeout_s
+            while True:
+                data = self._port.read(65536)
+                if data or time.monotonic() >= deadline:
+                    return data
+                time.sleep(0.0002)
+        except (self._serial_exc, OSError) as exc:
+            raise LinkLost(f"{self.url}: {exc}") from None
+
+    def close(self) -> None:
+        try:
+            self._port.close()
+        except Exception:
+            pass
+
+    def describe(self) -> dict:
+        return {"transport": "serial", "url": self.url,
+                "ftdi_latency_timer_ms": ftdi_latency_ms(self.url)}
+
+
+def ftdi_latency_ms(url: str) -> int | None:
+    """The FTDI latency timer (ms) of ``/dev/ttyUSBn``, or ``None`` if it is not an FTDI."""
+    name = os.path.basename(os.path.realpath(url)) if url.startswith("/dev/") else ""
+    path = f"/sys/bus/usb-serial/devices/{name}/latency_timer"
+    try:
+        with open(path) as f:
+            return int(f.read().strip())
+    except (OSError, ValueError):
+        return None
+
+
+class DeviceTransport:
+    """An in-process device core behind a transport interface.
+
+    Parameters
+    ----------
+    device : drivers.device.DeviceCore
+        Any object with ``boot(now_us)``, ``receive(data, now_us)``, ``poll(now_us)`` and
+        ``next_deadline_us()`` (the emulator core, the fake device).
+    virtual : bool
+        ``True``: a virtual clock that jumps straight to the device's next deadline (lockstep
+        runs as fast as the host goes); ``False``: the monotonic wall clock.
+    """
+
+    def __init__(self, device, virtual: bool = True):
+        self.device = device
+        self.virtual = virtual
+        self._now_us = 0
+        self._t0 = time.monotonic_ns()
+        self._pending = bytearray(device.boot(self._clock()))
+        self.closed = False
+
+    def _clock(self) -> int:
+        if self.virtual:
+            return self._now_us
+        return (time.monotonic_ns() - self._t0) // 1000
+
+    def write(self, data: bytes) -> None:
+        if self.closed:
+            raise LinkLost("in-process device: the link is closed")
+        self._pending += self.device.receive(data, self._clock())
+
+    def read(self, timeout_s: float) -> bytes:
+        if self.closed:
+            raise LinkLost("in-process device: the link is closed")
+        if not self._pending:
+            due = self.device.next_deadline_us()
+            if self.virtual:
+                limit = self._now_us + int(timeout_s * 1e6)
+                if due is not None and due <= limit:
+                    self._now_us = max(self._now_us, due)
+                else:
+                    self._now_us = limit
+                self._pending += self.device.poll(self._now_us)
+            else:
+                end = time.monotonic() + timeout_s
+                while not self._pending:
+                    now = self._clock()
+                    due = self.device.next_deadline_us()
+                    self._pending += self.device.poll(now)
+                    if self._pending or time.monotonic() >= end:
+                        break
+                    wait = end - time.monotonic() if due is None else min(
+                        end - time.monotonic(), (due - now) / 1e6)
+                    if wait > 0:
+                        time.sleep(wait)
+        data = bytes(self._pending)
+        self._pending.clear()
+        return data
+
+    def close(self) -> None:
+        self.closed = True
+
+    def describe(self) -> dict:
+        return {"transport": "in-process device", "clock": "virtual" if self.virtual else "wall"}
