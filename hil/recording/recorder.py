@@ -17,7 +17,8 @@ Hand-off protocol (all offsets are *virtual*: they only grow, the ring position 
 * writer -> loop, ack pipe: ``<q`` = the offset up to which the writer has copied records out;
   the first ack (0) says the file is open and the writer ready.
 
-Both pipes are non-blocking on the loop side; a syscall happens once per batch, not per tick.
+Both pipes are non-blocking on the loop side: one pipe write per batch, and the ack pipe is read
+only when the ring is getting full, so a tick never waits for the writer.
 """
 
 from __future__ import annotations
@@ -155,7 +156,7 @@ class Recorder:
         *,
         overwrite: bool = False,
         chunk_period_s: float = 0.75,
-        handoff_period_s: float = 0.025,
+        handoff_period_s: float = 0.05,
         ring_bytes: int = 16 * 1024 * 1024,
         fsync: bool = True,
         start_timeout_s: float = 30.0,
@@ -396,29 +397,40 @@ class Recorder:
         return True
 
     def _read_acks(self) -> None:
-        try:
-            data = os.read(self._ack_fd, 8 * 512)
-        except BlockingIOError:
-            return
-        if len(data) >= ACK.size:
-            (self._acked,) = ACK.unpack_from(data, len(data) - len(data) % ACK.size - ACK.size)
+        """Drain the ack pipe, keeping the newest offset (acks are 8-byte atomic pipe writes)."""
+        while True:
+            try:
+                data = os.read(self._ack_fd, 4096)
+            except BlockingIOError:
+                return
+            if len(data) >= ACK.size:
+                (self._acked,) = ACK.unpack_from(data, len(data) - ACK.size)
+            if len(data) < 4096:
+                return
 
     def _handoff(self, need: int, log_time_ns: int) -> int:
-        """Hand off the batch, make room for ``need`` bytes; their ring position, or -1 if full."""
+        """Hand off the batch, make room for ``need`` bytes; their ring position, or -1 if full.
+
+        One pipe write per batch; the ack pipe is read only when the space known to be free
+        would limit the next batch (about every 3/4 of the ring), not at every hand-off.
+        """
         if self._closed:
             raise RuntimeError(f"recorder for {self.path} is closed")
         self._handoff_due_ns = log_time_ns + self._handoff_period_ns
         if not self._send_batch():
             self._limit = self._pos  # the pending batch must go first: drop until it does
             return -1
-        self._read_acks()
         pos = self._pos
         if pos + need > self._ring_size:  # wrap: records never straddle the ring's end
             self._lap_base += self._ring_size
             self._pos = pos = 0
             self._batch_start = self._lap_base
+        room = min(self._batch_bytes, self._ring_size - pos)
         free = self._acked + self._ring_size - self._lap_base - pos
-        self._limit = pos + min(free, self._batch_bytes, self._ring_size - pos)
+        if free < room:
+            self._read_acks()
+            free = self._acked + self._ring_size - self._lap_base - pos
+        self._limit = pos + min(free, room)
         return pos if pos + need <= self._limit else -1
 
     # ------------------------------------------------------------------ closing
