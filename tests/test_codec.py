@@ -45,6 +45,11 @@ def message(vector: dict) -> codec.Message:
     return BY_NAME[vector["message"]].cls(**vector["fields"])
 
 
+def typed(msgs: list) -> list:
+    """Records with their class: equal NamedTuples of two types are equal tuples."""
+    return [(type(m), m) for m in msgs]
+
+
 def cobs_reference(data: bytes) -> bytes:
     """Byte-by-byte COBS (the textbook loop), to check the codec's split-based one."""
     out, code_at, code = bytearray([0]), 0, 1
@@ -76,7 +81,7 @@ def test_golden_vector_encodes_to_its_bytes(vector):
 @pytest.mark.parametrize("vector", VECTORS["messages"], ids=lambda v: v["id"])
 def test_golden_vector_decodes_to_its_fields(vector):
     deframer = Deframer()
-    assert deframer.feed(bytes.fromhex(vector["wire"])) == [message(vector)]
+    assert typed(deframer.feed(bytes.fromhex(vector["wire"]))) == typed([message(vector)])
     assert deframer.counters.frames == 1 and deframer.counters.errors == 0
     frame = bytes.fromhex(vector["frame"])
     assert cobs_decode(bytes.fromhex(vector["wire"])[:-1]) == frame
@@ -95,7 +100,7 @@ def test_bad_frame_is_refused_counted_and_the_next_frame_still_arrives(vector):
     good = next(v for v in VECTORS["messages"] if v["id"] == "V8")
     deframer = Deframer()
     got = deframer.feed(bytes.fromhex(vector["wire"]) + bytes.fromhex(good["wire"]))
-    assert got == [message(good)]
+    assert typed(got) == typed([message(good)])
     counts = {k: getattr(deframer.counters, k)
               for k in ("cobs", "length", "crc", "unknown", "overflow")}
     assert counts == {k: int(k == vector["error"]) for k in counts}
@@ -103,7 +108,7 @@ def test_bad_frame_is_refused_counted_and_the_next_frame_still_arrives(vector):
 
 def test_longer_payload_from_a_newer_minor_version_is_accepted():
     (vector,) = VECTORS["extended"]
-    assert Deframer().feed(bytes.fromhex(vector["wire"])) == [message(vector)]
+    assert typed(Deframer().feed(bytes.fromhex(vector["wire"]))) == typed([message(vector)])
 
 
 @pytest.mark.parametrize("case", VECTORS["cobs"], ids=lambda c: c["decoded"][:12] or "empty")
@@ -187,7 +192,7 @@ any_message = st.one_of(*(messages_of(spec) for spec in SPECS))
 def test_every_message_type_round_trips(msg):
     wire = encode(msg)
     assert wire.index(0) == len(wire) - 1 and len(wire) <= codec.MAX_ENCODED + 1
-    assert Deframer().feed(wire) == [msg]
+    assert typed(Deframer().feed(wire)) == typed([msg])
 
 
 @pytest.mark.parametrize("spec", SPECS, ids=lambda s: s.name)
