@@ -189,6 +189,7 @@ class DeviceCore:
             IDENTIFY boot announcement (session 0).
         """
         self._booted = True
+        self._unsettled = None
         self._boot_us = now_us
         self._now = 0
         self._reset_cause = reset_cause
@@ -225,6 +226,18 @@ class DeviceCore:
         out = bytearray()
         self._run_due(now, out)
         return bytes(out)
+
+    def settle(self) -> None:
+        """Finish the last tick: integrate the plant over it with its outputs held.
+
+        A tick's SAMPLE goes out before the plant is integrated to the next tick, so a
+        transport that calls ``settle()`` after writing the bytes keeps the integration off
+        the host's round trip. The next tick settles first if the transport did not.
+        """
+        u = self._unsettled
+        if u is not None:
+            self._unsettled = None
+            self.plant.advance(u[0], u[1])
 
     def next_deadline_us(self) -> int | None:
         """Caller's time at which :meth:`poll` must next be called, or ``None`` (no ticks)."""
@@ -369,6 +382,7 @@ class DeviceCore:
         out += self._status_frame()
 
     def _tick_once(self, out: bytearray) -> None:
+        self.settle()
         t = self._t_next_us
         status = self._status_bits()
         if self._armed:
@@ -395,7 +409,7 @@ class DeviceCore:
         seq = self._tick & 0xFFFF
         out += encode_sample(seq, t, self._cmd_seq, ut, um, yaw, pitch, tail, main, status)
         self._last_sample_seq = seq
-        self.plant.advance(ut / 1000.0, um / 1000.0)
+        self._unsettled = (ut / 1000.0, um / 1000.0)  # integrated by settle()
         self._tick += 1
         self._t_next_us = t + self._period_us
 
@@ -471,6 +485,7 @@ class DeviceCore:
                 self._faults = 0
             self._armed = True
             self._state = DeviceState.ARMED
+            self.settle()
             self.plant.start()
             self._cmd_seq = msg.seq
             self._cmd_tail = self._cmd_main = 0

@@ -40,6 +40,10 @@ class Endpoint(Protocol):
         """When :meth:`poll` must next be called (µs), ``None``: only on input."""
         ...
 
+    def settle(self) -> None:
+        """Finish deferred work (the plant's integration) after the bytes went out."""
+        ...
+
 
 def monotonic_us() -> int:
     """The monotonic clock in integer µs."""
@@ -197,6 +201,9 @@ def serve(device: Endpoint, link: _Link, stop_fd: int, clock=monotonic_us) -> No
     clock : callable
         Monotonic time in integer µs.
     """
+    from hil.runtime.rt import set_timer_slack_ns
+
+    set_timer_slack_ns(1)  # wake at the tick deadline, not up to 50 µs after it
     link.write(device.boot(clock()))
     while True:
         deadline = device.next_deadline_us()
@@ -215,3 +222,4 @@ def serve(device: Endpoint, link: _Link, stop_fd: int, clock=monotonic_us) -> No
         out = device.poll(now)
         if out:
             link.write(out)
+        device.settle()

@@ -224,6 +224,10 @@ class FakeDevice:
             return b""
         return self._step(now_us, None)
 
+    def settle(self) -> None:
+        """As :meth:`DeviceCore.settle`."""
+        self.core.settle()
+
     def next_deadline_us(self) -> int | None:
         """The core's deadline, or earlier for a held frame or a pending reboot."""
         if self._silent():

@@ -97,11 +97,13 @@ class TrmsEstimator:
         return EstimatorState()
 
     def update(self, st: EstimatorState, yaw: float, pitch: float, w_tail: float,
-               w_main: float, u_in_effect: tuple[float, float]) -> list[float]:
+               w_main: float, u_in_effect: tuple[float, float], steps: int = 1) -> list[float]:
         """Fold in one sample; returns the estimate (a fresh list, safe to keep).
 
         ``u_in_effect`` is the input applied from this sample on (as the device reports it);
-        it is used for the prediction to the next sample.
+        it is used for the prediction to the next sample. ``steps`` is the number of ticks
+        since the previous sample (more than one when samples were lost or skipped): the
+        prediction runs that many ticks with the input that was in effect.
         """
         x = st.x
         it, im = self._inv_k
@@ -111,12 +113,25 @@ class TrmsEstimator:
         else:
             Ts = self.Ts
             k0, k1, k2 = self.K
-            a_h, a_v = self.accel(x, st.u_prev)
             d = st.d
             ar_t, ar_m = self._ar
             lr = self._lr
-            ut = ar_t * x[4] + (1.0 - ar_t) * st.u_prev[0]
-            um = ar_m * x[5] + (1.0 - ar_m) * st.u_prev[1]
+            u = st.u_prev
+            for _ in range(steps - 1):
+                # Open-loop prediction over lost ticks: the first interval had the old input
+                # in effect, the later ones the command that answered the last sample, which
+                # this sample reports as in effect.
+                a_h, a_v = self.accel(x, u)
+                for j, acc in ((0, a_h), (1, a_v)):
+                    tot = acc + d[j]
+                    x[j] += Ts * x[2 + j] + 0.5 * Ts * Ts * tot
+                    x[2 + j] += Ts * tot
+                x[4] = ar_t * x[4] + (1.0 - ar_t) * u[0]
+                x[5] = ar_m * x[5] + (1.0 - ar_m) * u[1]
+                u = u_in_effect
+            a_h, a_v = self.accel(x, u)
+            ut = ar_t * x[4] + (1.0 - ar_t) * u[0]
+            um = ar_m * x[5] + (1.0 - ar_m) * u[1]
             x[4] = ut + lr * (w_tail * it - ut)
             x[5] = um + lr * (w_main * im - um)
             for j, meas, acc in ((0, yaw, a_h), (1, pitch, a_v)):

@@ -40,6 +40,7 @@ class ControlPipeline:
         self.si = (0.0, 0.0, 0.0, 0.0)
         self.u = [0.0, 0.0]
         self.mv = (0, 0)
+        self.last_k = -1
 
     def tick(self, k: int, counts: tuple[int, int, int, int], mv_in_effect: tuple[int, int],
              true_state: tuple[float, ...] | None = None) -> tuple[int, int]:
@@ -64,7 +65,9 @@ class ControlPipeline:
                 raise ValueError("sensors.ideal needs the true plant state (simulate only)")
             x = list(true_state)
         else:
-            x = self.estimator.update(self.est_state, si[0], si[1], si[2], si[3], u_eff)
+            steps = k - self.last_k if self.last_k >= 0 else 1
+            x = self.estimator.update(self.est_state, si[0], si[1], si[2], si[3], u_eff, steps)
+        self.last_k = k
         ref = self.reference.at(t)
         u = self.controller.step(self.ctl_state, t, x, ref[:2], ref[2:], u_eff)
         lim = self.limit_v

@@ -6,6 +6,9 @@ from hil.commands.common import add_config_args, add_report_args, load_from_args
 from hil.commands.running import execute
 from hil.runtime.backends import open_backend
 
+FAST_WATCHDOG_MS = 1000.0
+"""Device watchdog of ``--fast`` runs (ms) unless ``--set runtime.watchdog_ms=`` says otherwise."""
+
 
 def add_parser(sub) -> None:
     p = sub.add_parser(
@@ -18,7 +21,8 @@ def add_parser(sub) -> None:
         "failed, 130 interrupted.")
     add_config_args(p, optional=True)
     p.add_argument("--fast", action="store_true",
-                   help="lockstep: the emulator waits for each command; as fast as possible")
+                   help="lockstep: the emulator waits for each command; as fast as possible "
+                   f"(the device watchdog becomes {FAST_WATCHDOG_MS:g} ms of wall-clock silence)")
     p.add_argument("--backend", metavar="URL", default=None,
                    help="another backend instead of the spawned emulator, e.g. "
                    "inproc://emulator?mode=lockstep or inproc://fake?drop=0.01")
@@ -27,6 +31,10 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    if args.fast and not any(o.startswith("runtime.watchdog_ms=") for o in args.overrides):
+        # Lockstep time is virtual but the device watchdog is wall-clock silence: on a
+        # loaded machine a 20 ms scheduling hiccup would trip it in a run that drives no motor.
+        args.overrides = [*args.overrides, f"runtime.watchdog_ms={FAST_WATCHDOG_MS}"]
     cfg = load_from_args(args)
     url = args.backend or f"emulator://?mode={'lockstep' if args.fast else 'free-run'}"
     return execute(cfg, open_backend(url, cfg), args, "dry-run")

@@ -29,11 +29,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from drivers.codec import Mode, Sample, Status, seq_diff
+
+# Plain ints: an IntFlag operation costs a microsecond in the per-tick path.
+_ARMED, _FAULT, _STALE = int(Status.ARMED), int(Status.FAULT), int(Status.STALE)
 from drivers.host import HostSession, LinkState
 from hil.config import Config
 from hil.errors import RunError
 from hil.pipeline import ControlPipeline
 from hil.report import RunTrace, make_report
+from hil.runtime.rt import quiet_gc, set_timer_slack_ns
 from hil.runtime.transport import LinkLost
 from hil.sensors import SensorScales, mv_to_volts
 from hil.simulate import SafetyLimits
@@ -169,6 +173,11 @@ class Runner:
             "device_uid": f"0x{ident.device_uid:016x}", "reset_cause": int(ident.reset_cause),
             **getattr(tr, "describe", dict)(),
         }
+        latency = self.result.device.get("ftdi_latency_timer_ms")
+        if latency is not None and latency > 1:
+            self._event("warning", "ftdi", f"the FTDI latency timer is {latency} ms: samples "
+                        "arrive in bursts. Set it to 1 ms (echo 1 > /sys/bus/usb-serial/"
+                        "devices/ttyUSBn/latency_timer, or a udev rule)")
         self._set_phase("configure")
         rate = self.cfg["scenario.rate_hz"]
         period_us = int(round(1e6 / rate))
@@ -227,10 +236,12 @@ class Runner:
         ticks = cfg.ticks
         self.result = RunResult(RunTrace.allocate(ticks, cfg["scenario.rate_hz"]),
                                 np.zeros(ticks), np.zeros(ticks))
+        set_timer_slack_ns(1)
         try:
             self._open()
             self._set_phase("running")
-            self._loop(ticks)
+            with quiet_gc():
+                self._loop(ticks)
             self.result.phase = "done"
         except KeyboardInterrupt as exc:
             self.result.failure = Interrupted(f"interrupted ({exc or 'Ctrl-C'}) at phase "
@@ -300,8 +311,9 @@ class Runner:
             if sample is None:
                 continue
             last_rx = time.monotonic()
-            if not sample.status & Status.ARMED:
-                if sample.status & Status.FAULT:
+            status = sample.status
+            if not status & _ARMED:
+                if status & _FAULT:
                     raise RunError(f"device fault: {_fault_text(s, sample.status)}")
                 continue  # samples streamed before the ARM took effect
             if last_k < 0:
@@ -319,7 +331,7 @@ class Runner:
                                    f"runtime.max_consecutive_lost_samples = {self.max_lost})")
             if k >= ticks:
                 return
-            if sample.status & Status.STALE:
+            if status & _STALE:
                 res.stale_commands += 1
             counts = (sample.enc_yaw, sample.enc_pitch, sample.tacho_tail, sample.tacho_main)
             mv_eff = (sample.u_tail_mv, sample.u_main_mv)

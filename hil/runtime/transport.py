@@ -59,7 +59,17 @@ class SerialTransport:
 
     def write(self, data: bytes) -> None:
         try:
-            self._port.write(data)
+            if self._fd is None:
+                self._port.write(data)
+                return
+            # One write(2) on the descriptor: pyserial's write adds two selects per call.
+            view = memoryview(data)
+            while view:
+                try:
+                    view = view[os.write(self._fd, view):]
+                except BlockingIOError:
+                    if not select.select([], [self._fd], [], 1.0)[1]:
+                        raise LinkLost(f"{self.url}: write blocked for 1 s") from None
         except (self._serial_exc, OSError) as exc:
             raise LinkLost(f"{self.url}: write failed: {exc}") from None
 
@@ -69,7 +79,10 @@ class SerialTransport:
                 ready, _, _ = select.select([self._fd], [], [], max(timeout_s, 0.0))
                 if not ready:
                     return b""
-                data = self._port.read(65536)
+                try:
+                    data = os.read(self._fd, 65536)
+                except BlockingIOError:
+                    return b""
                 if not data:
                     raise LinkLost(f"{self.url}: the device reports readiness to read but "
                                    "returned no data (unplugged or closed)")
@@ -139,6 +152,7 @@ class DeviceTransport:
     def read(self, timeout_s: float) -> bytes:
         if self.closed:
             raise LinkLost("in-process device: the link is closed")
+        self.device.settle()
         if not self._pending:
             due = self.device.next_deadline_us()
             if self.virtual:
