@@ -29,9 +29,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from drivers.codec import Mode, Sample, Status, seq_diff
-
-# Plain ints: an IntFlag operation costs a microsecond in the per-tick path.
-_ARMED, _FAULT, _STALE = int(Status.ARMED), int(Status.FAULT), int(Status.STALE)
 from drivers.host import HostSession, LinkState
 from hil.config import Config
 from hil.errors import RunError
@@ -43,6 +40,9 @@ from hil.sensors import SensorScales, mv_to_volts
 from hil.simulate import SafetyLimits
 
 __all__ = ["Runner", "RunResult", "Interrupted"]
+
+# Plain ints: an IntFlag operation costs a microsecond in the per-tick path.
+_ARMED, _FAULT, _STALE = int(Status.ARMED), int(Status.FAULT), int(Status.STALE)
 
 
 class Interrupted(RunError):
