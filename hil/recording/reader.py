@@ -165,6 +165,7 @@ class _Scan:
                 if size < len(MAGIC):
                     raise ConfigError(str(self.path), "not an MCAP file (shorter than its magic)")
                 self.data = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+                self.size = size
         except FileNotFoundError:
             raise ConfigError(str(self.path), "no such file") from None
         except IsADirectoryError:
@@ -439,7 +440,7 @@ def open_recording(path: str | os.PathLike[str]) -> Recording:
     if recording.truncated:
         counts = ", ".join(f"{t} {i.message_count}" for t, i in recording.topics.items())
         warnings.warn(
-            f"{scan.path}: truncated at byte {recording.truncated_at} of {len(scan.data)} "
+            f"{scan.path}: truncated at byte {recording.truncated_at} of {scan.size} "
             f"(recording interrupted?); read the complete records before the cut ({counts}). "
             f"`hil recover {scan.path} -o FIXED` writes a finalised copy.",
             TruncatedRecordingWarning,

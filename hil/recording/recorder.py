@@ -372,6 +372,11 @@ class Recorder:
         self._pos = pos + size
 
     @property
+    def writer_pid(self) -> int:
+        """Process id of the writer process (to watch it, or to stop it in tests)."""
+        return self._process.pid
+
+    @property
     def dropped(self) -> int:
         """Messages and events dropped so far because the ring was full."""
         return self._dropped_events + sum(t.dropped for t in self._topics.values())

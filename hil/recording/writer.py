@@ -9,8 +9,9 @@ For each batch announced on the notify pipe it copies the records out of the rin
 batch (freeing that ring space), and keeps the messages in memory grouped by channel. At most
 ``chunk_period_s`` after the first of them arrived, or once they span ``chunk_period_s`` of log
 time (so a loop running faster than real time gets the same chunks), it writes them as one zstd
-chunk, channel by channel (same-channel messages side by side compress ~2 % smaller than tick-interleaved ones;
-readers order by the message indexes, not by position), flushes the file and fsyncs it.
+chunk, channel by channel (same-channel messages side by side compress ~2 % smaller than
+tick-interleaved ones; readers order by the message indexes, not by position), flushes the
+file and fsyncs it.
 
 It finalises the file (summary, chunk indexes, statistics) when the loop closes the recorder, and
 also when the loop's process dies (end of file on the pipe), so a ``kill -9`` of the loop leaves a
