@@ -1,0 +1,466 @@
+"""The device core against docs/protocol.md, on an injected clock (no sleeps)."""
+
+from __future__ import annotations
+
+import random
+
+import pytest
+
+from drivers.codec import (
+    ARM_CLEAR_FAULTS,
+    SCHEMA_HASH,
+    TO_HOST,
+    Ack,
+    Arm,
+    Command,
+    ConfigReport,
+    Configure,
+    Deframer,
+    DeviceState,
+    DeviceStatus,
+    Disarm,
+    ErrorCode,
+    Fault,
+    GetStatus,
+    Hello,
+    Identify,
+    Mode,
+    MsgType,
+    Nack,
+    Ping,
+    Pong,
+    ResetCause,
+    Sample,
+    Status,
+    encode,
+    encode_frame,
+)
+from drivers.device import DeviceCore
+from drivers.integrator_plant import IntegratorPlant
+
+S = 0x5E55_1011
+
+
+class Rig:
+    """A device core on an injected clock (µs), and a receiver for what it sends."""
+
+    def __init__(self, lockstep: bool = False, plant=None, boot_us: int = 0, **options):
+        self.plant = plant if plant is not None else IntegratorPlant()
+        self.device = DeviceCore(self.plant, lockstep=lockstep, **options)
+        self.rx = Deframer(TO_HOST)
+        self.now = boot_us
+        self.seq = 100
+        self.announcement = self.device.boot(boot_us)
+
+    def next_seq(self) -> int:
+        self.seq = (self.seq + 1) & 0xFFFF
+        return self.seq
+
+    def send(self, msg, at: int | None = None) -> list:
+        if at is not None:
+            self.now = at
+        return self.rx.feed(self.device.receive(encode(msg), self.now))
+
+    def at(self, t_us: int) -> list:
+        self.now = t_us
+        return self.rx.feed(self.device.poll(t_us))
+
+    def hello(self, session: int = S, major: int = 1, minor: int = 0,
+              schema: int = SCHEMA_HASH) -> list:
+        return self.send(Hello(self.next_seq(), major, minor, session, schema))
+
+    def configure(self, period: int = 1000, watchdog: int = 0, limit: int = 0,
+                  session: int = S) -> list:
+        return self.send(Configure(self.next_seq(), session, period, watchdog, limit))
+
+    def arm(self, flags: int = 0, session: int = S) -> list:
+        return self.send(Arm(self.next_seq(), session, flags))
+
+    def command(self, ref: int, tail: int, main: int, seq: int | None = None,
+                session: int = S, at: int | None = None) -> list:
+        return self.send(Command(self.next_seq() if seq is None else seq, session, ref,
+                                 tail, main), at)
+
+    def ready(self, **configure) -> list:
+        assert only(self.hello(), Identify).result == ErrorCode.OK
+        return self.configure(**configure)
+
+    def armed(self, **configure) -> None:
+        self.ready(**configure)
+        assert isinstance(only(self.arm(), Ack), Ack)
+
+
+def only(msgs: list, cls: type):
+    (msg,) = [m for m in msgs if type(m) is cls]
+    return msg
+
+
+def samples(msgs: list) -> list[Sample]:
+    return [m for m in msgs if type(m) is Sample]
+
+
+def bits(status: int) -> Status:
+    return Status(status)
+
+
+# --- boot and handshake ------------------------------------------------------------------
+
+
+def test_boots_disarmed_at_zero_volts_and_announces_itself():
+    rig = Rig(boot_us=7_000_000)
+    assert rig.announcement.startswith(b"\0")
+    (ident,) = rig.rx.feed(rig.announcement)
+    assert type(ident) is Identify
+    assert (ident.result, ident.session, ident.state, ident.reset_cause) == (
+        ErrorCode.OK, 0, DeviceState.IDLE, ResetCause.POWER_ON)
+    assert rig.device.outputs_mv == (0, 0) and rig.device.state is DeviceState.IDLE
+    assert rig.device.next_deadline_us() is None
+    assert rig.at(9_000_000) == []  # nothing streams before a session is configured
+
+
+def test_hello_opens_a_session():
+    rig = Rig()
+    ident = only(rig.hello(), Identify)
+    assert (ident.result, ident.session, ident.state) == (ErrorCode.OK, S, DeviceState.OPEN)
+    assert (ident.proto_major, ident.proto_minor, ident.schema_hash) == (1, 0, SCHEMA_HASH)
+
+
+@pytest.mark.parametrize("major, minor, schema, session, code", [
+    (2, 0, SCHEMA_HASH, 0x77, ErrorCode.VERSION_MISMATCH),
+    (0, 9, SCHEMA_HASH, 0x77, ErrorCode.VERSION_MISMATCH),
+    (1, 0, SCHEMA_HASH ^ 1, 0x77, ErrorCode.SCHEMA_MISMATCH),
+    (1, 0, SCHEMA_HASH, 0, ErrorCode.BAD_VALUE),
+])
+def test_incompatible_hello_is_refused_and_changes_nothing(major, minor, schema, session, code):
+    rig = Rig()
+    rig.ready()
+    ident = only(rig.hello(session, major, minor, schema), Identify)
+    assert (ident.result, ident.session) == (code, 0)
+    assert (ident.proto_major, ident.schema_hash) == (1, SCHEMA_HASH)  # the device's own
+    assert rig.device.session == S and rig.device.state is DeviceState.READY
+    assert samples(rig.at(1000))  # the open session still streams
+
+
+def test_another_minor_version_is_accepted_whatever_its_schema_hash():
+    rig = Rig()
+    assert only(rig.hello(minor=7, schema=0xDEADBEEF), Identify).result == ErrorCode.OK
+
+
+# --- configure -----------------------------------------------------------------------------
+
+
+def test_configure_applies_defaults_reports_scales_and_starts_streaming():
+    rig = Rig()
+    rig.hello()
+    got = rig.configure(period=0)
+    report, first = got
+    assert type(report) is ConfigReport and type(first) is Sample
+    assert report == ConfigReport(report.seq, S, 1000, 20_000, 2500, Mode.FREE_RUN, 1,
+                                  4096, 4096, 100_000_000, 100_000_000)
+    assert (first.seq, first.t_us, first.u_tail_mv, first.u_main_mv) == (0, 0, 0, 0)
+    assert bits(first.status) == Status.CONFIGURED
+    assert [(s.seq, s.t_us) for s in samples(rig.at(3000))] == [
+        (1, 1000), (2, 2000), (3, 3000)]
+
+
+@pytest.mark.parametrize("period, watchdog, session, code", [
+    (50, 0, S, ErrorCode.BAD_VALUE),            # below min_tick_period_us
+    (2_000_000, 0, S, ErrorCode.BAD_VALUE),     # above max_tick_period_us
+    (1000, 1999, S, ErrorCode.BAD_VALUE),       # watchdog shorter than 2 ticks
+    (1000, 20_000_000, S, ErrorCode.BAD_VALUE),  # watchdog longer than 10 s
+    (1000, 0, S + 1, ErrorCode.BAD_SESSION),
+])
+def test_configure_out_of_range_is_refused(period, watchdog, session, code):
+    rig = Rig()
+    rig.hello()
+    nack = only(rig.configure(period, watchdog, session=session), Nack)
+    assert (nack.ref_type, nack.ref_seq, nack.code) == (MsgType.CONFIGURE, rig.seq, code)
+    assert rig.device.state is DeviceState.OPEN and rig.at(5000) == []
+
+
+def test_configure_before_any_session_is_a_bad_session():
+    rig = Rig()
+    assert only(rig.configure(session=0), Nack).code == ErrorCode.BAD_SESSION
+
+
+def test_voltage_limit_above_the_device_maximum_is_lowered():
+    rig = Rig()
+    rig.hello()
+    assert only(rig.configure(limit=9000), ConfigReport).voltage_limit_mv == 2500
+
+
+def test_configure_while_armed_is_refused():
+    rig = Rig()
+    rig.armed()
+    assert only(rig.configure(), Nack).code == ErrorCode.BAD_STATE
+
+
+def test_configure_again_restarts_the_tick_clock():
+    rig = Rig()
+    rig.ready()
+    rig.at(2000)
+    got = rig.send(Configure(rig.next_seq(), S, 2000, 0, 0), at=2500)
+    assert only(got, ConfigReport).tick_period_us == 2000
+    assert [(s.seq, s.t_us) for s in samples(got)] == [(3, 2500)]
+    assert [(s.seq, s.t_us) for s in samples(rig.at(6500))] == [(4, 4500), (5, 6500)]
+
+
+# --- arm, commands, timing -------------------------------------------------------------------
+
+
+def test_arm_needs_a_configured_session():
+    rig = Rig()
+    rig.hello()
+    assert only(rig.arm(), Nack).code == ErrorCode.NOT_CONFIGURED
+    assert only(rig.arm(session=S + 1), Nack).code == ErrorCode.BAD_SESSION
+
+
+def test_commands_are_refused_unless_armed_in_the_session():
+    rig = Rig()
+    rig.ready()
+    assert only(rig.command(0, 100, 100), Nack).code == ErrorCode.BAD_STATE
+    rig.arm()
+    assert only(rig.command(0, 100, 100, session=S + 1), Nack).code == ErrorCode.BAD_SESSION
+
+
+def test_a_command_takes_effect_one_tick_later():
+    rig = Rig()
+    rig.ready()
+    rig.arm()
+    s1 = only(rig.at(1000), Sample)
+    assert bits(s1.status) & Status.ARMED and s1.u_tail_mv == 0
+    assert rig.command(s1.seq, 1000, -800, at=1200) == []  # accepted: no reply
+    cmd_seq = rig.seq
+    s2 = only(rig.at(2000), Sample)
+    assert (s2.cmd_seq, s2.u_tail_mv, s2.u_main_mv) == (cmd_seq, 1000, -800)
+    assert not bits(s2.status) & Status.STALE
+    s3 = only(rig.at(3000), Sample)  # the plant had 1 V on the tail during tick 2
+    assert (s3.tacho_tail, s3.tacho_main) == (1000, -800)
+
+
+def test_without_a_new_command_the_last_one_holds_and_the_tick_is_stale():
+    rig = Rig()
+    rig.armed()
+    rig.command(0, 500, 600, at=300)
+    seq = rig.seq
+    s1 = only(rig.at(1000), Sample)
+    s2 = only(rig.at(2000), Sample)
+    assert not bits(s1.status) & Status.STALE
+    assert bits(s2.status) & Status.STALE and (s2.cmd_seq, s2.u_tail_mv) == (seq, 500)
+    # A command that arrives exactly at a boundary was not received before it: one tick later.
+    got = rig.command(s2.seq, 700, 700, at=3000)
+    assert only(got, Sample).u_tail_mv == 500
+    assert only(rig.at(4000), Sample).u_tail_mv == 700
+
+
+def test_commands_beyond_the_limit_are_clamped_and_flagged():
+    rig = Rig()
+    rig.armed(limit=1500)
+    rig.command(0, 2000, -3000, at=100)
+    s = only(rig.at(1000), Sample)
+    assert (s.u_tail_mv, s.u_main_mv) == (1500, -1500) and bits(s.status) & Status.CLAMPED
+    rig.command(s.seq, 1500, -1500, at=1100)
+    assert not bits(only(rig.at(2000), Sample).status) & Status.CLAMPED
+
+
+def test_command_seq_wraps_around():
+    rig = Rig()
+    rig.ready()
+    rig.seq = 0xFFFD
+    rig.arm()  # seq 0xFFFE
+    for _ in range(3):  # 0xFFFF, 0x0000, 0x0001
+        assert rig.command(0, 10, 10) == []
+    assert rig.command(0, 10, 10, seq=0xFFFF)[0].code == ErrorCode.STALE_SEQ
+
+
+def test_disarm_is_honoured_without_a_session_and_zeroes_the_outputs():
+    rig = Rig()
+    rig.armed()
+    rig.command(0, 900, 900, at=100)
+    assert only(rig.at(1000), Sample).u_tail_mv == 900
+    ack = only(rig.send(Disarm(rig.next_seq()), at=1100), Ack)
+    assert (ack.ref_type, ack.ref_seq) == (MsgType.DISARM, rig.seq)
+    s = only(rig.at(2000), Sample)
+    assert (s.u_tail_mv, s.u_main_mv) == (0, 0) and not bits(s.status) & Status.ARMED
+    assert rig.device.state is DeviceState.READY
+    assert only(rig.command(s.seq, 1, 1), Nack).code == ErrorCode.BAD_STATE
+
+
+def test_a_new_hello_disarms_and_stops_streaming():
+    rig = Rig()
+    rig.armed()
+    rig.command(0, 900, 900, at=100)
+    assert only(rig.hello(session=S + 5), Identify).session == S + 5
+    assert rig.device.outputs_mv == (0, 0) and rig.device.state is DeviceState.OPEN
+    assert rig.at(10_000) == []
+    assert only(rig.command(0, 1, 1), Nack).code == ErrorCode.BAD_SESSION
+
+
+# --- watchdog --------------------------------------------------------------------------------
+
+
+def watchdog_rig(lockstep: bool = False) -> Rig:
+    rig = Rig(lockstep=lockstep)
+    rig.armed(watchdog=5000)
+    rig.command(0, 800, 800, at=1200 if not lockstep else 0)
+    return rig
+
+
+def test_watchdog_zeroes_the_outputs_within_one_tick_latches_and_keeps_streaming():
+    rig = watchdog_rig()
+    got = rig.at(6000)  # last feed at 1200: 6000 - 1200 < 5000
+    assert all(bits(s.status) & Status.ARMED for s in samples(got))
+    got = rig.at(7000)  # 7000 - 1200 >= 5000: this tick is already at 0 V
+    status, s = got
+    assert type(status) is DeviceStatus and status.faults == Fault.WATCHDOG
+    assert status.state == DeviceState.READY
+    assert (s.u_tail_mv, s.u_main_mv) == (0, 0)
+    assert bits(s.status) & (Status.FAULT | Status.WATCHDOG | Status.ARMED) == (
+        Status.FAULT | Status.WATCHDOG)
+    later = samples(rig.at(10_000))
+    assert len(later) == 3 and all(bits(x.status) & Status.FAULT for x in later)
+    assert rig.device.faults == Fault.WATCHDOG and rig.device.outputs_mv == (0, 0)
+
+
+def test_latched_watchdog_refuses_commands_until_arm_with_clear_faults():
+    rig = watchdog_rig()
+    rig.at(7000)
+    assert only(rig.command(6, 100, 100), Nack).code == ErrorCode.FAULT_LATCHED
+    assert only(rig.arm(), Nack).code == ErrorCode.FAULT_LATCHED
+    assert bits(only(rig.at(8000), Sample).status) & Status.FAULT  # still latched
+    assert type(only(rig.arm(flags=ARM_CLEAR_FAULTS), Ack)) is Ack
+    assert rig.device.faults == 0
+    assert rig.command(8, 300, 300, at=8100) == []
+    s = only(rig.at(9000), Sample)
+    assert bits(s.status) & (Status.ARMED | Status.FAULT) == Status.ARMED
+    assert s.u_tail_mv == 300
+
+
+def test_only_newer_commands_of_the_session_feed_the_watchdog():
+    rig = watchdog_rig()
+    fed_seq = rig.seq
+    for t in range(1300, 6200, 250):  # everything but a valid command, every 250 µs
+        kind = (t // 250) % 4
+        if kind == 0:
+            reply = rig.command(0, 1, 1, seq=fed_seq, at=t)  # a duplicate
+            assert only(reply, Nack).code == ErrorCode.STALE_SEQ
+        elif kind == 1:
+            reply = rig.command(0, 1, 1, seq=(fed_seq - 3) & 0xFFFF, at=t)  # a late one
+            assert only(reply, Nack).code == ErrorCode.STALE_SEQ
+        elif kind == 2:
+            assert only(rig.command(0, 1, 1, session=S ^ 0xFF, at=t), Nack).code == \
+                ErrorCode.BAD_SESSION
+        else:
+            assert type(only(rig.send(Ping(rig.next_seq(), t), at=t), Pong)) is Pong
+    # The same expiry as with silence: the first tick at least 5 ms after the last feed.
+    assert rig.device.faults == 0
+    assert type(rig.at(7000)[0]) is DeviceStatus and rig.device.faults == Fault.WATCHDOG
+
+
+def test_lockstep_watchdog_fires_on_wall_clock_silence():
+    rig = watchdog_rig(lockstep=True)  # last feed at wall time 0
+    assert rig.device.next_deadline_us() == 5000
+    assert rig.at(4999) == []
+    status, s = rig.at(5000)
+    assert type(status) is DeviceStatus and status.faults == Fault.WATCHDOG
+    assert bits(s.status) & Status.FAULT and (s.u_tail_mv, s.u_main_mv) == (0, 0)
+    assert len(samples(rig.at(7000))) == 2  # not armed: streams on the clock, fault shown
+
+
+# --- lockstep --------------------------------------------------------------------------------
+
+
+def test_lockstep_ticks_only_when_the_answering_command_arrives():
+    rig = Rig(lockstep=True)
+    rig.armed()
+    assert rig.at(15_000) == []  # armed: waits for the host, whatever the clock says
+    (s1,) = rig.command(0, 400, 400, at=15_000)
+    assert (s1.seq, s1.t_us, s1.u_tail_mv) == (1, 1000, 400)  # simulated time
+    assert rig.command(0, 500, 500, at=15_010) == []  # answers an older sample: no tick
+    (s2,) = rig.command(1, 600, 600, at=15_020)
+    assert (s2.seq, s2.t_us, s2.u_tail_mv) == (2, 2000, 600)
+    assert bits(s2.status) & Status.LOCKSTEP and not bits(s2.status) & Status.STALE
+
+
+def test_lockstep_streams_on_the_clock_while_disarmed():
+    rig = Rig(lockstep=True)
+    rig.ready()
+    assert [s.seq for s in samples(rig.at(5000))] == [1, 2, 3, 4, 5]
+
+
+def test_lockstep_run_is_deterministic_whatever_the_host_timing():
+    def run(delays: random.Random | None) -> list:
+        rig = Rig(lockstep=True)
+        rig.armed()
+        out, last, pitch, t = [], 0, 0, 0
+        for _ in range(300):
+            t += delays.randint(0, 15_000) if delays else 0  # within the 20 ms watchdog
+            (s,) = rig.command(last, 100, 2000 - 3 * pitch, at=t)  # a P law on the pitch
+            out.append(s)
+            last, pitch = s.seq, s.enc_pitch
+        return out
+
+    assert run(None) == run(random.Random(3))
+
+
+# --- readings, status, clock ----------------------------------------------------------------
+
+
+class WildPlant(IntegratorPlant):
+    def read(self) -> tuple[int, int, int, int]:
+        return 2**31 + 5, -(2**31) - 5, 40_000, -40_000
+
+
+def test_readings_that_do_not_fit_saturate_and_are_flagged():
+    rig = Rig(plant=WildPlant())
+    rig.hello()
+    s = only(rig.configure(), Sample)
+    assert (s.enc_yaw, s.enc_pitch, s.tacho_tail, s.tacho_main) == (
+        2**31 - 1, -(2**31 - 1), 32767, -32767)
+    assert bits(s.status) & Status.SENSOR_RANGE
+    assert not bits(only(Rig().ready(), Sample).status) & Status.SENSOR_RANGE
+
+
+def test_status_counts_bad_and_wrong_direction_frames_without_answering_them():
+    rig = Rig()
+    rig.ready()
+    junk = b"\x05\x01\x00" + encode_frame(0x05, 1, b"\x00") + encode(Sample(*range(10)))
+    assert rig.rx.feed(rig.device.receive(junk, 0)) == []
+    st = only(rig.send(GetStatus(rig.next_seq())), DeviceStatus)
+    assert (st.err_cobs, st.err_length, st.err_unknown, st.err_crc) == (1, 1, 1, 0)
+    assert (st.state, st.session, st.faults) == (DeviceState.READY, S, 0)
+    assert st.rx_frames == 3  # HELLO, CONFIGURE, GET_STATUS
+
+
+def test_ping_answers_with_device_time_without_a_session():
+    rig = Rig(boot_us=1_000_000)
+    pong = only(rig.send(Ping(rig.next_seq(), 0xABCDEF), at=1_250_000), Pong)
+    assert (pong.nonce, pong.t_us) == (0xABCDEF, 250_000)
+
+
+def test_device_time_never_goes_back():
+    rig = Rig()
+    rig.at(5000)
+    assert only(rig.send(Ping(rig.next_seq(), 1), at=3000), Pong).t_us == 5000
+
+
+def test_the_core_must_be_booted_first():
+    device = DeviceCore(IntegratorPlant())
+    with pytest.raises(RuntimeError, match="boot"):
+        device.poll(0)
+
+
+@pytest.mark.parametrize("change, match", [
+    ({"tacho_rad_s_per_count": 5.0}, "tacho"),
+    ({"encoder_counts_per_rev": 0}, "encoder"),
+    ({"voltage_limit_v": 0.0}, "voltage"),
+])
+def test_a_plant_the_config_report_cannot_describe_is_refused(change, match):
+    plant = IntegratorPlant(**change)
+    with pytest.raises(ValueError, match=match):
+        DeviceCore(plant)
+
+
+def test_tick_period_bounds_must_make_sense():
+    with pytest.raises(ValueError, match="tick periods"):
+        DeviceCore(IntegratorPlant(), min_tick_period_us=2000, max_tick_period_us=1000)
