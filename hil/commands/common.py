@@ -10,8 +10,8 @@ from hil.config import Config, load_config
 from hil.errors import UsageError
 from hil.report import format_report, parse_window
 
-__all__ = ["add_config_args", "add_report_args", "load_from_args", "windows_from_args",
-           "print_report"]
+__all__ = ["add_config_args", "add_report_args", "add_record_args", "load_from_args",
+           "windows_from_args", "print_report"]
 
 
 def add_config_args(p: argparse.ArgumentParser, optional: bool = False) -> None:
@@ -28,6 +28,12 @@ def add_report_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--window", dest="windows", action="append", default=[], metavar="A:B",
                    help="also report the errors over [A s, B s) (repeatable)")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
+
+
+def add_record_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("-o", "--output", metavar="FILE", default=None,
+                   help="record to FILE (default: recordings/<time>_<scenario>_<command>.mcap)")
+    p.add_argument("--no-record", action="store_true", help="do not record")
 
 
 def load_from_args(args) -> Config:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from hil.commands.common import add_config_args, add_report_args, load_from_args
+from hil.commands.common import add_config_args, add_record_args, add_report_args, load_from_args
 from hil.commands.running import execute
 from hil.runtime.backends import open_backend
 
@@ -27,6 +27,7 @@ def add_parser(sub) -> None:
                    help="another backend instead of the spawned emulator, e.g. "
                    "inproc://emulator?mode=lockstep or inproc://fake?drop=0.01")
     add_report_args(p)
+    add_record_args(p)
     p.set_defaults(func=run)
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from hil.commands.common import add_config_args, add_report_args, load_from_args
+from hil.commands.common import add_config_args, add_record_args, add_report_args, load_from_args
 from hil.commands.running import execute
 from hil.errors import UsageError
 from hil.runtime.backends import open_backend
@@ -22,6 +22,7 @@ def add_parser(sub) -> None:
     p.add_argument("--baud", type=int, default=921600, help="baud rate (default 921600)")
     p.add_argument("--yes", action="store_true", help="arm without asking")
     add_report_args(p)
+    add_record_args(p)
     p.set_defaults(func=run)
 
 

@@ -1,4 +1,4 @@
-"""What ``dry-run`` and ``run`` share: signals, the live progress line, the report."""
+"""What ``dry-run`` and ``run`` share: recording, signals, the live progress line, the report."""
 
 from __future__ import annotations
 
@@ -12,8 +12,11 @@ from hil.config import Config
 from hil.errors import UsageError
 from hil.runtime.backends import Backend
 from hil.runtime.runner import Runner
+from hil.tick_topics import TickLogger, open_run_recording
 
 __all__ = ["execute"]
+
+_LEVELS = {"debug": 1, "info": 2, "warning": 3, "error": 4, "fatal": 5}
 
 
 class _Progress:
@@ -23,7 +26,6 @@ class _Progress:
         self.stream = stream
         self.Ts = cfg.sample_time_s
         self.duration = cfg["scenario.duration_s"]
-        self.t0 = time.monotonic()
 
     def __call__(self, k: int, res) -> None:
         tr = res.trace
@@ -46,26 +48,57 @@ def _sigterm(signum, frame):
 
 
 def execute(cfg: Config, backend: Backend, args, command: str) -> int:
-    """Run ``cfg`` on ``backend``, print the report, return the exit code."""
+    """Run ``cfg`` on ``backend``, record it, print the report, return the exit code."""
     windows = windows_from_args(args)
     if cfg["sensors.ideal"]:
         backend.close()
         raise UsageError("sensors.ideal: true needs the true plant state, which only hil "
                          "simulate has; a device reports encoder and tacho counts")
     progress = _Progress(cfg, sys.stderr) if sys.stderr.isatty() and not args.json else None
+    rec = path = None
+    try:
+        if not args.no_record:
+            rec, path = open_run_recording(cfg, command, backend.url, args.output)
+    except BaseException:
+        backend.close()
+        raise
+    on_tick = on_event = None
+    if rec is not None:
+        logger = TickLogger(rec, time.time_ns(), round(cfg.sample_time_s * 1e9))
+        t_start = time.perf_counter_ns()
+
+        def on_tick(k, pipe, sample, timing, counters):
+            t_rx, compute_ns, late_ns, missed_total, stale_total = timing
+            frames, bad, lost = counters
+            logger.log(k, pipe, (sample.enc_yaw, sample.enc_pitch, sample.tacho_tail,
+                                 sample.tacho_main, sample.u_tail_mv, sample.u_main_mv),
+                       sample.t_us, sample.seq, sample.status,
+                       ((t_rx - t_start) / 1e9, compute_ns / 1e3, late_ns / 1e3, missed_total,
+                        stale_total, frames, bad, lost))
+
+        def on_event(level, name, message):
+            rec.event(time.time_ns(), _LEVELS.get(level, 2), name, message)
+
     previous = signal.signal(signal.SIGTERM, _sigterm)
     try:
-        runner = Runner(cfg, backend.transport, progress=progress)
+        runner = Runner(cfg, backend.transport, progress=progress, on_tick=on_tick,
+                        on_event=on_event)
         result = runner.run()
     finally:
         signal.signal(signal.SIGTERM, previous)
         backend.close()
         if progress is not None:
             progress.done()
+        if rec is not None:
+            rec.close()
     rep = result.report(windows, cfg["plant.input_limit_v"], cfg.name)
     rep["backend"] = backend.url
     rep["device"] = result.device
+    if path is not None:
+        rep["recording"] = str(path)
     print_report(rep, args.json)
+    if path is not None:
+        print(f"hil {command}: recorded {result.trace.n} ticks to {path}", file=sys.stderr)
     if result.failure is not None:
         print(f"hil {command}: run failed: {result.failure}", file=sys.stderr)
         return result.failure.exit_code

@@ -1,43 +1,77 @@
-"""``hil simulate``: run a scenario in-process, as fast as it goes, and report."""
+"""``hil simulate``: run a scenario in-process, as fast as it goes, record it, and report."""
 
 from __future__ import annotations
 
 import sys
 import time
 
-from hil.commands.common import (add_config_args, add_report_args, load_from_args,
-                                 print_report, windows_from_args)
+from hil.commands.common import (
+    add_config_args,
+    add_record_args,
+    add_report_args,
+    load_from_args,
+    print_report,
+    windows_from_args,
+)
 from hil.errors import RunError
 from hil.report import make_report
 from hil.simulate import simulate
+from hil.tick_topics import TickLogger, open_run_recording
+
+_ARMED = 0x2  # drivers.codec.Status.ARMED: an in-process plant is armed from tick 0
 
 
 def add_parser(sub) -> None:
     p = sub.add_parser("simulate", help="run a scenario in-process (plant model + controller)",
-                       description="Run a scenario in-process as fast as possible and print "
-                       "the tracking report. Exit 0 ran, 2 bad config or usage, 1 the run "
-                       "failed (diverged, limit exceeded).")
+                       description="Run a scenario in-process as fast as possible, record every "
+                       "tick to MCAP and print the tracking report. Exit 0 ran, 2 bad config or "
+                       "usage, 1 the run failed (diverged, limit exceeded).")
     add_config_args(p)
     add_report_args(p)
+    add_record_args(p)
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     cfg = load_from_args(args)
     windows = windows_from_args(args)
+    rec = path = None
+    if not args.no_record:
+        rec, path = open_run_recording(cfg, "simulate", "inproc (no protocol)", args.output)
+    period_ns = round(cfg.sample_time_s * 1e9)
+    period_us = period_ns // 1000
+    on_tick = None
+    if rec is not None:
+        logger = TickLogger(rec, time.time_ns(), period_ns)
+        t_start = time.perf_counter()
+
+        def on_tick(k, pipe, counts, mv_eff, plant):
+            logger.log(k, pipe, (*counts, *mv_eff), k * period_us, k & 0xFFFF, _ARMED,
+                       (time.perf_counter() - t_start, 0.0, 0.0, 0, 0, 0, 0, 0))
+
     t0 = time.perf_counter()
     failure = None
     try:
-        trace = simulate(cfg)
-    except RunError as exc:
-        failure, trace = exc, exc.trace
+        try:
+            trace = simulate(cfg, on_tick)
+        except RunError as exc:
+            failure, trace = exc, exc.trace
+            if rec is not None:
+                rec.event(time.time_ns(), 4, "fault", str(exc))
+    finally:
+        if rec is not None:
+            rec.close()
     wall = time.perf_counter() - t0
     rep = make_report(trace, windows, cfg["plant.input_limit_v"], cfg.name)
     rep["wall_s"] = wall
     rep["realtime_factor"] = (trace.n / trace.rate_hz) / wall if wall > 0 else None
+    if path is not None:
+        rep["recording"] = str(path)
     if failure is not None:
         rep["failed"] = str(failure)
     print_report(rep, args.json)
+    if path is not None:
+        print(f"hil simulate: recorded {trace.n} ticks to {path}", file=sys.stderr)
     if failure is not None:
         print(f"hil simulate: run failed: {failure}", file=sys.stderr)
         return 1

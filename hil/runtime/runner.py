@@ -99,8 +99,10 @@ class Runner:
     transport : SerialTransport or DeviceTransport
         An open byte pipe to the device.
     on_tick : callable, optional
-        ``on_tick(k, pipeline, sample, timing)`` after each tick's command went out
-        (recording). ``timing`` is ``(t_rx_ns, compute_ns, lateness_ns, missed)``.
+        ``on_tick(k, pipeline, sample, timing, counters)`` after each tick's command went out
+        (recording). ``timing`` is ``(t_rx_ns, compute_ns, lateness_ns, missed_ticks,
+        stale_commands)`` (the last two running totals), ``counters`` is ``(frames,
+        bad_frames, samples_lost)``.
     on_event : callable, optional
         ``on_event(level, name, message)`` for state changes, warnings and faults.
     progress : callable, optional
@@ -289,6 +291,7 @@ class Runner:
         next_check = check_every
         frames_mark = errors_mark = 0
         last_rx = time.monotonic()
+        lockstep = self._lockstep
         while True:
             data = tr.read(timeout)
             t_rx = clock()
@@ -340,10 +343,14 @@ class Runner:
             self._last_ref = sample.seq
             t_done = clock()
             # Lateness: arrival delay relative to the best one seen (device clock aligned).
-            offset = t_rx - sample.t_us * 1000
-            if min_offset is None or offset < min_offset:
-                min_offset = offset
-            late_ns = offset - min_offset
+            # A lockstep device's clock is virtual: nothing can be late.
+            if lockstep:
+                late_ns = 0
+            else:
+                offset = t_rx - sample.t_us * 1000
+                if min_offset is None or offset < min_offset:
+                    min_offset = offset
+                late_ns = offset - min_offset
             si = pipe.si
             t_arr[k] = k * Ts
             ref_arr[k] = pipe.ref[0], pipe.ref[1]
@@ -360,7 +367,10 @@ class Runner:
                     ureq_arr[j], ucmd_arr[j] = ureq_arr[last_k], ucmd_arr[last_k]
             last_k = k
             if self.on_tick is not None:
-                self.on_tick(k, pipe, sample, (t_rx, t_done - t_rx, late_ns, missed))
+                c = s.counters
+                self.on_tick(k, pipe, sample, (t_rx, t_done - t_rx, late_ns, res.missed_ticks,
+                                               res.stale_commands),
+                             (c.frames, c.errors, s.samples_lost))
             xh = pipe.x_hat
             reason = limits.check(si[0], si[1], xh[2], xh[3])
             if reason is not None:
