@@ -206,7 +206,9 @@ class HostSession:
         return True
 
     def _on_identify(self, msg: Identify) -> None:
-        if self.state is LinkState.HELLO_SENT:
+        if self.identity is None and self.state not in (LinkState.CLOSED, LinkState.REFUSED,
+                                                        LinkState.LOST):
+            # Awaiting the answer to our HELLO (requests after it may already be in flight).
             if msg.result != ErrorCode.OK:
                 self.identity = msg
                 self.state = LinkState.REFUSED
@@ -215,7 +217,7 @@ class HostSession:
                 self.identity = msg
                 self._check_identity(msg)
             # else: a boot announcement sent before our HELLO arrived; the answer follows.
-        elif self.state in _LIVE:
+        elif self.state in _LIVE and msg.result == ErrorCode.OK and msg.session == 0:
             self._lose("device announced a boot: it reset and the session is gone")
 
     def _check_identity(self, msg: Identify) -> None:
@@ -227,13 +229,14 @@ class HostSession:
             self.state = LinkState.REFUSED
             self.reason = (f"schema hash 0x{msg.schema_hash:08x} differs from the host's "
                            f"0x{self.schema_hash:08x}")
-        else:
+        elif self.state is LinkState.HELLO_SENT:
             self.state = LinkState.OPEN
 
     def _on_config_report(self, msg: ConfigReport) -> None:
-        if msg.session == self.session_id and self.state is LinkState.CONFIGURING:
+        if msg.session == self.session_id and self.state in _LIVE:
             self.config = msg
-            self.state = LinkState.READY
+            if self.state is LinkState.CONFIGURING:
+                self.state = LinkState.READY
 
     def _on_ack(self, msg: Ack) -> None:
         kind = self._pending.pop(msg.ref_seq, None)

@@ -1,0 +1,166 @@
+"""The host session helper against the device core and against hand-made replies."""
+
+from __future__ import annotations
+
+import pytest
+
+from drivers.codec import (
+    SCHEMA_HASH,
+    ErrorCode,
+    Identify,
+    MsgType,
+    Nack,
+    Sample,
+    Status,
+    encode,
+    encode_sample,
+)
+from drivers.device import DeviceCore
+from drivers.host import HostSession, LinkState
+from drivers.integrator_plant import IntegratorPlant
+
+S = 0xC0FFEE
+
+
+class Link:
+    """A host session wired to a device core, on an injected clock (µs)."""
+
+    def __init__(self, **device_options):
+        self.device = DeviceCore(IntegratorPlant(), **device_options)
+        self.host = HostSession(S, first_seq=0xFFF0)  # wraps during the tests
+        self.now = 0
+        self.host.feed(self.device.boot(0))
+
+    def send(self, data: bytes, at: int | None = None) -> list:
+        if at is not None:
+            self.now = at
+        return self.host.feed(self.device.receive(data, self.now))
+
+    def at(self, t_us: int) -> list:
+        self.now = t_us
+        return self.host.feed(self.device.poll(t_us))
+
+
+def identify(result=ErrorCode.OK, major=1, minor=0, schema=SCHEMA_HASH, session=S) -> bytes:
+    return encode(Identify(0, result, major, minor, schema, 0, 0, 0, 1, 0, 1000, 1000, session))
+
+
+def test_a_whole_session_walks_through_the_states():
+    link = Link()
+    host = link.host
+    assert host.state is LinkState.CLOSED
+    data = host.hello()
+    assert data.startswith(b"\0") and host.state is LinkState.HELLO_SENT
+    link.send(data)
+    assert host.state is LinkState.OPEN and host.identity.session == S
+    link.send(host.configure())
+    assert host.state is LinkState.READY and host.config.tick_period_us == 1000
+    link.send(host.arm())
+    assert host.state is LinkState.ARMED
+    for t in range(1000, 6000, 1000):
+        got = link.at(t)
+        (sample,) = got
+        link.send(host.command(sample.seq, 100, 200), at=t + 100)
+    assert host.last_sample.u_tail_mv == 100 and host.samples_lost == 0
+    link.send(host.disarm())
+    assert host.state is LinkState.READY
+    link.send(host.ping(42))
+    link.send(host.get_status())
+    assert host.last_pong.nonce == 42 and host.last_status.session == S
+
+
+@pytest.mark.parametrize("reply, reason", [
+    (identify(ErrorCode.VERSION_MISMATCH, major=2, session=0), "VERSION_MISMATCH"),
+    (identify(ErrorCode.SCHEMA_MISMATCH, session=0), "SCHEMA_MISMATCH"),
+    (identify(major=2), "protocol 2.0"),                  # a device that says OK anyway
+    (identify(schema=SCHEMA_HASH ^ 1), "schema hash"),    # same version, other table
+])
+def test_the_host_refuses_an_incompatible_device(reply, reason):
+    host = HostSession(S)
+    host.hello()
+    host.feed(reply)
+    assert host.state is LinkState.REFUSED and reason in host.reason
+
+
+def test_other_minor_version_is_fine_and_a_stale_boot_announcement_is_ignored():
+    host = HostSession(S)
+    host.hello()
+    host.feed(identify(session=0))  # sent at boot, before our HELLO arrived
+    assert host.state is LinkState.HELLO_SENT
+    host.feed(identify(minor=3, schema=0x1234))
+    assert host.state is LinkState.OPEN
+
+
+def test_a_boot_announcement_during_a_session_means_the_device_reset():
+    link = Link()
+    link.send(link.host.hello())
+    link.send(link.host.configure())
+    link.host.feed(link.device.boot(5000))
+    assert link.host.state is LinkState.LOST and "reset" in link.host.reason
+
+
+def test_the_device_clock_going_back_means_it_reset():
+    host = HostSession(S)
+    host.feed(encode_sample(1, 5000, 0, 0, 0, 0, 0, 0, 0, 0) +
+              encode_sample(2, 10, 0, 0, 0, 0, 0, 0, 0, 0))
+    assert host.state is LinkState.LOST and "clock went back" in host.reason
+
+
+def test_an_echoing_port_is_recognised():
+    host = HostSession(S)
+    host.feed(host.hello())
+    assert host.state is LinkState.LOST and "echo" in host.reason
+
+
+def test_sample_gaps_are_counted_and_stale_samples_dropped():
+    host = HostSession(S)
+    frames = [encode_sample(seq, 1000 * i, 0, 0, 0, 0, 0, 0, 0, 0)
+              for i, seq in enumerate([0xFFFE, 0xFFFF, 2, 1, 2, 3])]
+    got = host.feed(b"".join(frames))
+    assert [s.seq for s in got] == [0xFFFE, 0xFFFF, 2, 3]
+    assert host.samples_lost == 2 and host.samples_out_of_order == 2
+
+
+def test_a_fault_in_a_sample_or_a_nack_marks_the_session_faulted():
+    link = Link(lockstep=True)
+    host = link.host
+    link.send(host.hello())
+    link.send(host.configure(watchdog_us=5000))
+    link.send(host.arm())
+    link.at(5000)  # silence: the watchdog fires
+    assert host.state is LinkState.FAULTED
+    assert host.last_sample.status & Status.WATCHDOG
+    link.send(host.arm())  # without clear_faults
+    assert host.state is LinkState.FAULTED and host.last_nack.code == ErrorCode.FAULT_LATCHED
+    link.send(host.arm(clear_faults=True))
+    assert host.state is LinkState.ARMED
+
+
+def test_refused_requests_fall_back_with_a_reason():
+    link = Link()
+    host = link.host
+    link.send(host.hello())
+    link.send(host.arm())
+    assert host.state is LinkState.READY and "NOT_CONFIGURED" in host.reason
+    link.send(host.configure(tick_period_us=7))
+    assert host.state is LinkState.OPEN and "BAD_VALUE" in host.reason
+    host.feed(encode(Nack(9, MsgType.COMMAND, 3, ErrorCode.BAD_SESSION)))
+    assert host.state is LinkState.LOST
+
+
+def test_commands_are_numbered_after_the_arm_across_the_wrap():
+    link = Link(lockstep=True)
+    host = link.host
+    link.send(host.hello() + host.configure() + host.arm())  # pipelined: one write
+    assert host.state is LinkState.ARMED
+    seqs = []
+    for _ in range(30):  # the counter started at 0xFFF0: it wraps here
+        (sample,) = link.send(host.command(host.last_sample.seq, 5, 5))
+        assert type(sample) is Sample
+        seqs.append(sample.cmd_seq)
+    assert 0 in seqs and host.last_nack is None
+
+
+def test_session_id_must_be_a_non_zero_u32():
+    with pytest.raises(ValueError):
+        HostSession(0)
