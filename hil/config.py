@@ -445,8 +445,16 @@ def parse_override(text: str) -> tuple[str, Any]:
     try:
         parsed = yaml.safe_load(value) if value.strip() else ""
     except yaml.YAMLError as exc:
-        raise ConfigError(key, f"cannot read the value {value!r}: {exc}") from None
+        raise ConfigError(key, f"cannot read the value {value!r}: {_yaml_problem(exc)}") from None
     return key, parsed
+
+
+def _yaml_problem(exc: yaml.YAMLError) -> str:
+    """A YAML error as one line, what and where (PyYAML's own text spans several lines)."""
+    mark = getattr(exc, "problem_mark", None)
+    problem = getattr(exc, "problem", None) or str(exc)
+    where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
+    return where + " ".join(str(problem).split())
 
 
 def _set_dotted(raw: dict, key: str, value: Any) -> dict:
@@ -496,7 +504,7 @@ def _read_yaml(path: Path, key: str) -> dict:
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise ConfigError(str(path), f"not valid YAML: {exc}") from None
+        raise ConfigError(str(path), f"not valid YAML: {_yaml_problem(exc)}") from None
     if data is None:
         return {}
     if not isinstance(data, dict):
