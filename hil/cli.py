@@ -21,6 +21,9 @@ COMMAND_MODULES = [
     "drivers.cli_emulate",
     "hil.commands.dry_run",
     "hil.commands.run",
+    "hil.commands.replay",
+    "hil.commands.report",
+    "hil.commands.recover",
 ]
 
 
