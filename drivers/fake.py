@@ -46,7 +46,8 @@ class Faults:
     reorder : float
         Swap a frame with the next one sent (sent alone after ``delay_s`` if none follows).
     garbage : float
-        Send a burst of 1..``garbage_max`` random bytes before a frame.
+        Send a burst of 1..``garbage_max`` random bytes and a delimiter before a frame (line
+        noise between frames; ``corrupt`` is noise inside one).
     garbage_max : int
         Longest garbage burst (bytes).
     silent_at_s : float or None
@@ -124,7 +125,8 @@ def parse_faults(items: list[str], base: Faults | None = None) -> Faults:
             changes[name] = (float(text) if kind == "float" else
                              int(text, 0) if kind == "int" else text.strip())
         except ValueError:
-            raise ValueError(f"--fault {item!r}: {text.strip()!r} is not a {kind}") from None
+            what = {"float": "a number", "int": "an integer"}[kind]
+            raise ValueError(f"--fault {item!r}: {text.strip()!r} is not {what}") from None
     return replace(base or Faults(), **changes)  # type: ignore[arg-type]
 
 
@@ -299,7 +301,7 @@ class FakeDevice:
                 frame = bytes(broken)
             if f.garbage and rng.random() < f.garbage:
                 n["garbage"] += 1
-                frame = rng.randbytes(rng.randint(1, f.garbage_max)) + frame
+                frame = rng.randbytes(rng.randint(1, f.garbage_max)) + b"\0" + frame
             if f.duplicate and rng.random() < f.duplicate:
                 n["duplicate"] += 1
                 frame = frame + frame

@@ -190,14 +190,14 @@ class HostSession:
     def _on_sample(self, msg: Sample) -> bool:
         last = self.last_sample
         if last is not None:
+            gap = seq_diff(msg.seq, last.seq)
+            if gap <= 0:  # a duplicate, or overtaken by a later one
+                self.samples_out_of_order += 1
+                return False
             if msg.t_us < last.t_us:
                 self._lose(f"device clock went back ({last.t_us} -> {msg.t_us} µs): it reset")
                 self.last_sample = msg
                 return True
-            gap = seq_diff(msg.seq, last.seq)
-            if gap <= 0:
-                self.samples_out_of_order += 1
-                return False
             self.samples_lost += gap - 1
         self.last_sample = msg
         if msg.status & Status.FAULT and self.state in (LinkState.ARMED, LinkState.ARMING):

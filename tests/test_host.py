@@ -114,11 +114,12 @@ def test_an_echoing_port_is_recognised():
 
 def test_sample_gaps_are_counted_and_stale_samples_dropped():
     host = HostSession(S)
-    frames = [encode_sample(seq, 1000 * i, 0, 0, 0, 0, 0, 0, 0, 0)
-              for i, seq in enumerate([0xFFFE, 0xFFFF, 2, 1, 2, 3])]
+    order = [(0xFFFE, 0), (0xFFFF, 1000), (2, 4000), (1, 3000), (2, 4000), (3, 5000)]
+    frames = [encode_sample(seq, t, 0, 0, 0, 0, 0, 0, 0, 0) for seq, t in order]
     got = host.feed(b"".join(frames))
     assert [s.seq for s in got] == [0xFFFE, 0xFFFF, 2, 3]
     assert host.samples_lost == 2 and host.samples_out_of_order == 2
+    assert host.state is LinkState.CLOSED  # a late sample is not a clock going back
 
 
 def test_a_fault_in_a_sample_or_a_nack_marks_the_session_faulted():
