@@ -131,7 +131,7 @@ def open_backend(url: str, cfg: Config) -> Backend:
             device = FakeDevice(plant, faults, **options)
         else:
             raise UsageError(f"{url}: inproc:// takes emulator or fake")
-        return Backend(url, DeviceTransport(device, virtual=lockstep))
+        return Backend(url, DeviceTransport(device, virtual=lockstep, tick_us=tick_us))
     raise UsageError(f"unknown backend {url!r}: expected a serial port path, serial://PATH?baud=N, "
                      "a pyserial URL (socket://HOST:PORT), emulator://?mode=lockstep|free-run or "
                      "inproc://emulator|fake")

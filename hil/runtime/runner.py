@@ -43,6 +43,7 @@ __all__ = ["Runner", "RunResult", "Interrupted"]
 
 # Plain ints: an IntFlag operation costs a microsecond in the per-tick path.
 _ARMED, _FAULT, _STALE = int(Status.ARMED), int(Status.FAULT), int(Status.STALE)
+_SENSOR_RANGE = int(Status.SENSOR_RANGE)
 
 
 class Interrupted(RunError):
@@ -66,6 +67,7 @@ class RunResult:
     events: list = field(default_factory=list)
     failure: RunError | None = None
     phase: str = "done"
+    safe_stop: str = ""
 
     def report(self, windows, limit_v: float, scenario: str) -> dict:
         rep = make_report(self.trace, windows, limit_v, scenario)
@@ -82,6 +84,7 @@ class RunResult:
         if self.failure is not None:
             rep["failed"] = str(self.failure)
         rep["phase"] = self.phase
+        rep["safe_stop"] = self.safe_stop
         return rep
 
 
@@ -214,21 +217,27 @@ class Runner:
         """0 V and DISARM while the link is open, then close it. Never raises."""
         s, tr = self.session, self.transport
         self.phase = "stopping"
+        outcome = "nothing to stop: the device was never armed"
         try:
             if s.state not in (LinkState.CLOSED, LinkState.REFUSED):
                 ref = self._last_ref if self._last_ref is not None else (
                     s.last_sample.seq if s.last_sample is not None else 0)
                 tr.write(s.command(ref, 0, 0))
                 tr.write(s.disarm())
+                outcome = "commanded 0 V and DISARM; no acknowledgement"
                 end = time.monotonic() + 0.2
-                while s.state in (LinkState.ARMED, LinkState.ARMING, LinkState.FAULTED) \
-                        and time.monotonic() < end:
+                while time.monotonic() < end:
                     s.feed(tr.read(0.02))
-        except Exception:  # the link may be gone; the device watchdog covers that case
-            pass
+                    if s.state not in (LinkState.ARMED, LinkState.ARMING, LinkState.FAULTED):
+                        outcome = "commanded 0 V and DISARM; the device acknowledged"
+                        break
+        except Exception as exc:  # the link is gone: the device watchdog takes over
+            outcome = (f"commanded 0 V and DISARM as far as the link allowed ({exc}); the "
+                       "device's watchdog zeroes the outputs")
         finally:
             tr.close()
-        self.result.commanded_zero = True
+        self.result.safe_stop = outcome
+        self._event("info", "safe_stop", outcome)
 
     # --- the loop --------------------------------------------------------------------------
 
@@ -336,6 +345,10 @@ class Runner:
                 return
             if status & _STALE:
                 res.stale_commands += 1
+            if status & _SENSOR_RANGE:
+                raise RunError(f"sensor out of range at t = {k * Ts:.3f} s (the device clamped "
+                               f"a reading: encoders {sample.enc_yaw}, {sample.enc_pitch}, "
+                               f"tachos {sample.tacho_tail}, {sample.tacho_main} counts)")
             counts = (sample.enc_yaw, sample.enc_pitch, sample.tacho_tail, sample.tacho_main)
             mv_eff = (sample.u_tail_mv, sample.u_main_mv)
             mv = pipe.tick(k, counts, mv_eff)

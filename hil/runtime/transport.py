@@ -129,11 +129,16 @@ class DeviceTransport:
     virtual : bool
         ``True``: a virtual clock that jumps straight to the device's next deadline (lockstep
         runs as fast as the host goes); ``False``: the monotonic wall clock.
+    tick_us : int
+        With the virtual clock, the time each host write (one command per tick) moves it on:
+        a lockstep device's time then follows its ticks, so time-based faults and the
+        watchdog see scenario time.
     """
 
-    def __init__(self, device, virtual: bool = True):
+    def __init__(self, device, virtual: bool = True, tick_us: int = 1000):
         self.device = device
         self.virtual = virtual
+        self.tick_us = tick_us
         self._now_us = 0
         self._t0 = time.monotonic_ns()
         self._pending = bytearray(device.boot(self._clock()))
@@ -148,6 +153,8 @@ class DeviceTransport:
         if self.closed:
             raise LinkLost("in-process device: the link is closed")
         self._pending += self.device.receive(data, self._clock())
+        if self.virtual:
+            self._now_us += self.tick_us
 
     def read(self, timeout_s: float) -> bytes:
         if self.closed:
