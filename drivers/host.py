@@ -106,6 +106,11 @@ class HostSession:
         self._pending: dict[int, type] = {}
 
     @property
+    def last_seq(self) -> int:
+        """Sequence number of the last frame sent (a COMMAND's shows up in SAMPLE.cmd_seq)."""
+        return (self._seq - 1) & 0xFFFF
+
+    @property
     def counters(self) -> ErrorCounters:
         """Receive counters (frames delivered, bad frames by reason)."""
         return self._deframer.counters
