@@ -1,0 +1,69 @@
+"""Runtime benchmarks: the whole protocol path, as the user runs it.
+
+- ``dryrun_fast_realtime_factor``: ``hil dry-run configs/paper_sim1.yaml --fast`` (60 s at
+  1 kHz, the emulator spawned on a pty, recording on), simulated seconds per wall-clock second
+  of the whole command, process start-up included. Median of 3.
+- ``realtime_dryrun``: one real-time ``hil dry-run configs/paper_sim1.yaml`` (60 s, 1 kHz,
+  free-run emulator on a pty): ticks, missed ticks, lateness p50/p99/p99.9 from its report.
+- ``replay_realtime_factor``: ``hil replay --verify`` of a 60 s ``hil simulate`` recording,
+  simulated seconds per wall-clock second of the replay loop (median of 3), and whether it
+  verified.
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+CONFIG = "configs/paper_sim1.yaml"
+
+
+def _hil(*args: str) -> tuple[dict, float]:
+    t0 = time.perf_counter()
+    out = subprocess.run([sys.executable, "-m", "hil", *args, "--json"], capture_output=True,
+                         text=True, timeout=600)
+    wall = time.perf_counter() - t0
+    if out.returncode != 0:
+        raise RuntimeError(f"hil {' '.join(args)} failed ({out.returncode}): {out.stderr}")
+    return json.loads(out.stdout), wall
+
+
+def dryrun_fast_realtime_factor() -> float:
+    factors = []
+    with tempfile.TemporaryDirectory() as d:
+        for i in range(3):
+            rep, wall = _hil("dry-run", CONFIG, "--fast", "-o", str(Path(d) / f"{i}.mcap"))
+            factors.append(rep["duration_s"] / wall)
+    return round(statistics.median(factors), 2)
+
+
+def realtime_dryrun() -> dict:
+    with tempfile.TemporaryDirectory() as d:
+        rep, _ = _hil("dry-run", CONFIG, "-o", str(Path(d) / "rt.mcap"))
+    t = rep["timing"]
+    return {"ticks": rep["ticks"], "missed_ticks": t["missed_ticks"],
+            "missed_fraction": round(t["missed_ticks"] / max(rep["ticks"], 1), 5),
+            "stale_commands": t["stale_commands"],
+            "lateness_us_p50": t["lateness_us_p50"], "lateness_us_p99": t["lateness_us_p99"],
+            "lateness_us_p999": t["lateness_us_p999"]}
+
+
+def replay_realtime_factor() -> dict:
+    with tempfile.TemporaryDirectory() as d:
+        path = str(Path(d) / "sim.mcap")
+        _hil("simulate", CONFIG, "-o", path)
+        runs = [_hil("replay", path, "--verify") for _ in range(3)]
+    return {"median": round(statistics.median(r["realtime_factor"] for r, _ in runs), 1),
+            "verified": all(r["identical"] for r, _ in runs)}
+
+
+BENCHMARKS = {
+    "dryrun_fast_realtime_factor": dryrun_fast_realtime_factor,
+    "realtime_dryrun": realtime_dryrun,
+    "replay_realtime_factor": replay_realtime_factor,
+}
