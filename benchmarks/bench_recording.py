@@ -170,7 +170,11 @@ def _record(path: Path, n: int, paced: bool) -> np.ndarray:
     """Record ``n`` realistic ticks; per-tick ns spent in the three log calls."""
     spent = np.empty(n, dtype=np.int64)
     clock = time.perf_counter_ns
-    with Recorder.open(path, REALISTIC_TOPICS, {"bench": {"ticks": str(n)}}) as rec:
+    # Unpaced, the loop outruns the writer: a ring that holds all n ticks keeps every one.
+    ring = 16 * 1024 * 1024 if paced else 512 * n
+    with Recorder.open(
+        path, REALISTIC_TOPICS, {"bench": {"ticks": str(n)}}, ring_bytes=ring
+    ) as rec:
         log = rec.log
         meas, cmd, ctrl = (rec.topic(name) for name in REALISTIC_TOPICS)
         gc.collect()
@@ -190,6 +194,8 @@ def _record(path: Path, n: int, paced: bool) -> np.ndarray:
             log(ctrl, t, x)
             spent[k] = clock() - t0
         gc.unfreeze()
+        if rec.dropped:
+            raise RuntimeError(f"{rec.dropped} messages dropped: the figures would be wrong")
     return spent
 
 
@@ -205,18 +211,29 @@ def record_bytes_per_tick(n: int = 60_000) -> float:
         return round(path.stat().st_size / n, 1)
 
 
-def record_us_per_tick(n: int = 20_000) -> dict[str, float]:
-    """µs added per tick by the three log calls, in a loop paced at 1 kHz for ``n`` ticks.
-
-    Measured at the call site, hand-offs to the writer included (they happen inside log()).
-    """
-    with tempfile.TemporaryDirectory() as tmp:
-        spent = _record(Path(tmp) / "bench.mcap", n, paced=True) / 1000
+def _percentiles_us(spent_ns: np.ndarray) -> dict[str, float]:
+    spent = spent_ns / 1000
     return {
         "median": round(float(np.median(spent)), 2),
         "p99": round(float(np.percentile(spent, 99)), 2),
         "p999": round(float(np.percentile(spent, 99.9)), 2),
     }
+
+
+def record_us_per_tick(n: int = 20_000) -> dict[str, float]:
+    """µs added per tick by the three log calls, in a loop paced at 1 kHz for ``n`` ticks.
+
+    Measured at the call site, hand-offs to the writer included (they happen inside log()).
+    The loop sleeps between ticks, as the real one does, so caches are cold at each tick.
+    """
+    with tempfile.TemporaryDirectory() as tmp:
+        return _percentiles_us(_record(Path(tmp) / "bench.mcap", n, paced=True))
+
+
+def record_us_per_tick_unpaced(n: int = 60_000) -> dict[str, float]:
+    """The same as ``record_us_per_tick`` with ticks back to back (hot caches): the code's cost."""
+    with tempfile.TemporaryDirectory() as tmp:
+        return _percentiles_us(_record(Path(tmp) / "bench.mcap", n, paced=False))
 
 
 def record_read_s(n: int = 60_000) -> dict[str, Any]:
@@ -237,5 +254,6 @@ def record_read_s(n: int = 60_000) -> dict[str, Any]:
 BENCHMARKS = {
     "record_bytes_per_tick": record_bytes_per_tick,
     "record_us_per_tick": record_us_per_tick,
+    "record_us_per_tick_unpaced": record_us_per_tick_unpaced,
     "record_read_s": record_read_s,
 }

@@ -14,7 +14,7 @@ import pytest
 from mcap.reader import make_reader
 
 from hil.commands import recover as recover_command
-from hil.errors import ConfigError, UsageError
+from hil.errors import ConfigError, RunError, UsageError
 from hil.recording import (
     Attachment,
     LogLevel,
@@ -320,6 +320,17 @@ def test_a_stalled_writer_makes_log_drop_not_block(tmp_path):
     assert len(x) + dropped == logged
     np.testing.assert_array_equal(x, np.arange(len(x)))  # the ones kept are the first ones
     assert recording.metadata["hil.recording.end"]["dropped_messages"] == str(dropped)
+
+
+def test_a_dead_writer_is_a_run_error_not_a_silent_gap(tmp_path):
+    rec = Recorder.open(tmp_path / "dead.mcap", {"/padded": PADDED})
+    topic = rec.topic("/padded")
+    os.kill(rec.writer_pid, signal.SIGKILL)
+    time.sleep(0.2)
+    with pytest.raises(RunError, match="recording writer .* died"):
+        for i in range(10_000):  # the next hand-off (50 ms of log time) finds the pipe broken
+            rec.log(topic, T0 + i * TICK, (True, float(i)))
+    rec.close()  # already released: nothing more to say
 
 
 def test_logging_does_not_grow_memory(tmp_path):

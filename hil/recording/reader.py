@@ -360,7 +360,7 @@ class Recording:
         assert message.names is not None and message.fields is not None
         dtype = np.dtype(
             {
-                "names": [RESERVED_FIELD, *message.names],
+                "names": [RESERVED_FIELD, *message.names],  # log time first, as stored
                 "formats": ["<i8", *(message.fields[n][0] for n in message.names)],
                 "offsets": [0, *(message.fields[n][1] for n in message.names)],
                 "itemsize": message.itemsize,
@@ -373,7 +373,8 @@ class Recording:
                 raise ValueError(f"{topic}: a message is shorter than its schema's fields")
             blob = b"".join(p[: dtype.itemsize] for p in parts)  # trailing bytes, e.g. padding
         table = np.frombuffer(blob, dtype=dtype)
-        result = {name: np.ascontiguousarray(table[name]) for name in dtype.names}
+        names = [RESERVED_FIELD, *message.names]
+        result = {name: np.ascontiguousarray(table[name]) for name in names}
         self._columns[topic] = result
         return result
 

@@ -38,6 +38,8 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
+import mcap
+
 import hil
 from hil.errors import ConfigError, RunError
 from hil.recording.schema import CDR_LE_HEADER, RING_HEADER, TopicLayout, TopicSpec, validate_topics
@@ -144,6 +146,7 @@ class Recorder:
         self._handoff_due_ns = -(2**63)  # forces a hand-off (and a limit) on the first record
         self._dropped_events = 0
         self._closed = False
+        self._released = False
 
     # ------------------------------------------------------------------ opening
     @classmethod
@@ -208,8 +211,11 @@ class Recorder:
             raise ValueError(
                 f"handoff_period_s must be in (0, chunk_period_s], got {handoff_period_s}"
             )
-        largest = max(RING_HEADER.size + layout.cdr_size for layout in layouts)
-        min_ring = 64 * (largest + RING_HEADER.size + EVENT_HEAD.size + 3 * EVENT_TEXT_LIMIT)
+        largest_record = max(
+            RING_HEADER.size + EVENT_HEAD.size + 3 * EVENT_TEXT_LIMIT,
+            *(RING_HEADER.size + layout.cdr_size for layout in layouts),
+        )
+        min_ring = 64 * largest_record  # a batch (a quarter of the ring) holds 16 of any record
         if ring_bytes < min_ring:
             raise ValueError(f"ring_bytes must be at least {min_ring}, got {ring_bytes}")
 
@@ -253,6 +259,11 @@ class Recorder:
             # MAP_POPULATE: the pages exist before the loop touches them, so no page faults there.
             ring = mmap.mmap(ring_fd, ring_bytes, flags=mmap.MAP_SHARED | mmap.MAP_POPULATE)
             process = _start_writer(child_fds, setup)
+        except BaseException:
+            os.close(notify_w)
+            os.close(ack_r)
+            path.unlink(missing_ok=True)
+            raise
         finally:
             for fd in child_fds[:3]:
                 os.close(fd)
@@ -273,6 +284,7 @@ class Recorder:
             recorder._wait_ready(start_timeout_s)
         except BaseException:
             recorder._abort()
+            path.unlink(missing_ok=True)
             raise
         return recorder
 
@@ -392,8 +404,7 @@ class Recorder:
         except BlockingIOError:
             return False  # the writer has not read for a long time: keep the batch, retry later
         except BrokenPipeError:
-            self._closed = True
-            self._limit = -1
+            self._abort()
             raise RunError(
                 f"recording writer for {self.path} died (exit code {self._process.poll()}); "
                 "its error is printed above"
@@ -468,10 +479,13 @@ class Recorder:
     def _abort(self, timeout_s: float = 5.0) -> bool:
         """Close our ends (the writer then finalises what it has), wait for it, free the ring.
 
-        Returns False if the writer had to be killed after ``timeout_s`` [s].
+        Returns False if the writer had to be killed after ``timeout_s`` [s]. Idempotent.
         """
         self._closed = True
         self._limit = -1
+        if self._released:
+            return True
+        self._released = True
         for fd in (self._notify_fd, self._ack_fd):
             try:
                 os.close(fd)
@@ -516,8 +530,6 @@ def _check_metadata(metadata: Mapping[str, Mapping[str, str]]) -> dict[str, dict
 def _recording_metadata(
     layouts: list[TopicLayout], chunk_period_s: float, handoff_period_s: float, ring_bytes: int
 ) -> dict[str, str]:
-    import mcap
-
     return {
         "hil_version": hil.__version__,
         "mcap_version": getattr(mcap, "__version__", "unknown"),
