@@ -1,0 +1,184 @@
+"""State estimation (hil.estimator): pole placement, convergence on the true plant,
+quantisation, and the innovation dead band's effect on the closed loop."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from hil import build
+from hil.config import load_config
+from hil.estimator import observer_gain
+from hil.plant import make_rhs, rk4_step
+from hil.report import make_report
+from hil.sensors import SensorModel
+from hil.simulate import simulate
+
+CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+SIM1 = CONFIGS / "paper_sim1.yaml"
+
+
+def _F(Ts):
+    return np.array([[1.0, Ts, 0.5 * Ts * Ts], [0.0, 1.0, Ts], [0.0, 0.0, 1.0]])
+
+
+def _closed(Ts, bw):
+    K = np.array(observer_gain(Ts, bw))
+    H = np.array([[1.0, 0.0, 0.0]])
+    return K, (np.eye(3) - np.outer(K, H)) @ _F(Ts)
+
+
+# --- pole placement --------------------------------------------------------------------------
+
+@settings(max_examples=60, deadline=None)
+@given(Ts=st.floats(1e-4, 1e-2), bwTs=st.floats(1e-3, 0.5))
+def test_observer_gain_places_a_triple_pole_at_exp_minus_bw_Ts(Ts, bwTs):
+    bw = bwTs / Ts
+    _, M = _closed(Ts, bw)
+    lam = math.exp(-bw * Ts)
+    # the characteristic polynomial is (z - lam)^3 (eigenvalues of a triple pole are only
+    # determined to ~eps^(1/3), the coefficients to round-off)
+    assert np.allclose(np.poly(M), np.poly([lam, lam, lam]), rtol=0, atol=1e-9)
+    assert np.allclose(np.linalg.eigvals(M), lam, atol=2e-4)
+
+
+def test_observer_error_dies_out_at_the_bandwidth():
+    """A triple pole at exp(-bw Ts): an initial error has decayed like t^2 exp(-bw t)."""
+    Ts, bw = 1e-3, 5.0
+    _, M = _closed(Ts, bw)
+    e = np.array([0.0, 1.0, 0.0])  # 1 rad/s rate error
+    for _ in range(int(3.0 / Ts)):
+        e = M @ e
+    assert abs(e[1]) < 0.05
+    for _ in range(int(3.0 / Ts)):
+        e = M @ e
+    assert abs(e[1]) < 5e-4
+
+
+# --- convergence on the true plant -----------------------------------------------------------
+
+def _inputs(t):
+    return (0.25 * math.sin(0.7 * t) + 0.1 * math.sin(2.3 * t),
+            1.6 + 0.6 * math.sin(0.5 * t) + 0.2 * math.sin(1.9 * t))
+
+
+@pytest.fixture(scope="module")
+def trajectory():
+    """20 s of the true plant (default preset) under smooth open-loop inputs: the beam swings
+    between about -30 and +10 deg pitch and yaws back and forth at up to ~1 rad/s."""
+    cfg = load_config(SIM1)
+    p = build.plant_params(cfg)
+    rhs = make_rhs(p)
+    Ts = cfg.sample_time_s
+    x = (0.0, math.radians(-30.0), 0.3, -0.2, 0.0, 1.0)
+    X, U = [], []
+    for k in range(int(20.0 / Ts)):
+        u = _inputs(k * Ts)
+        X.append(x)
+        U.append(u)
+        x = rk4_step(x, u[0], u[1], Ts, rhs)
+    X = np.array(X)
+    assert np.ptp(X[:, 1]) > math.radians(20) and np.max(np.abs(X[:, 2])) > 0.5  # it moves
+    return p, Ts, X, np.array(U)
+
+
+def _estimate(p, X, U, deadband_counts, quantised):
+    cfg = load_config(SIM1, [f"estimator.deadband_counts={deadband_counts}"])
+    est = build.estimator(cfg)
+    st_ = est.initial_state()
+    scales = build.sensor_scales(cfg)
+    sensors = SensorModel(scales, 0.0, p.tail.speed_gain, p.main.speed_gain, seed=0)
+    rates, meas = [], []
+    for x, u in zip(X, U):
+        if quantised:
+            y = scales.to_si(*sensors.read(tuple(x)))
+        else:
+            y = (x[0], x[1], p.tail.speed_gain * x[4], p.main.speed_gain * x[5])
+        rates.append(est.update(st_, *y, (u[0], u[1]))[2:4])
+        meas.append(y[:2])
+    return np.array(rates), np.array(meas), est
+
+
+@pytest.fixture(scope="module")
+def exact_estimate(trajectory):
+    p, Ts, X, U = trajectory
+    return _estimate(p, X, U, 0.0, quantised=False)
+
+
+def test_rate_estimate_converges_to_true_rate(trajectory, exact_estimate):
+    p, Ts, X, U = trajectory
+    rates, _, _ = exact_estimate
+    err = np.abs(rates - X[:, 2:4])
+    assert err[0].max() == pytest.approx(0.3, abs=1e-9)  # starts at 0, the true rate is 0.3
+    settled = err[int(3.0 / Ts):]
+    # below 0.5 % of the largest rate, and 0.1 deg/s
+    assert settled.max() < 0.005 * np.abs(X[:, 2:4]).max()
+    assert settled.max() < math.radians(0.1)
+
+
+@pytest.fixture(scope="module")
+def quantised_runs(trajectory):
+    p, Ts, X, U = trajectory
+    return {db: _estimate(p, X, U, db, quantised=True) for db in (0.0, 0.5)}
+
+
+@pytest.mark.parametrize("deadband_counts", [0.0, 0.5])
+def test_quantised_rate_error_bounded_by_quantum_times_bandwidth(
+        trajectory, exact_estimate, quantised_runs, deadband_counts):
+    """Rounding to 4096 counts/rev perturbs the angle by at most q/2 (q = 2 pi / 4096); the
+    dead band lets a further db of innovation go unused. The observer is linear in that
+    perturbation, so the rate error is at most (q/2 + db) times the l1 norm of its
+    measurement-to-rate impulse response (about 1.75 bw for a triple pole: so at most
+    1.75 q bw = 0.013 rad/s here), plus the model error seen without quantisation."""
+    p, Ts, X, U = trajectory
+    rates, meas, est = quantised_runs[deadband_counts]
+    q = 2 * math.pi / 4096
+    bw = est.bandwidth_rad_s
+    K, M = _closed(Ts, bw)
+    v, l1 = K.copy(), abs(K[1])
+    for _ in range(int(20.0 / (bw * Ts))):
+        v = M @ v
+        l1 += abs(v[1])
+    assert l1 == pytest.approx(1.75 * bw, rel=0.02)
+    skip = int(3.0 / Ts)
+    model_err = np.abs(exact_estimate[0] - X[:, 2:4])[skip:].max()
+    bound = l1 * (q / 2 + deadband_counts * q) + model_err
+    err = np.abs(rates - X[:, 2:4])[skip:]
+    assert err.max() <= bound
+    assert bound < 2 * q * bw  # i.e. "two quantisation steps times the bandwidth"
+    # A naive finite difference of the same counts is off by up to a count per tick.
+    fd = np.diff(meas, axis=0) / Ts
+    fd_err = np.abs(fd - X[1:, 2:4])[skip:]
+    assert fd_err.max() > 0.5 * q / Ts
+    assert err.max() < fd_err.max() / 100
+    assert np.sqrt(np.mean(err**2)) < np.sqrt(np.mean(fd_err**2)) / 100
+
+
+# --- the dead band in the closed loop ------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def deadband_reports():
+    out = {}
+    for db in (0.0, 0.5):
+        cfg = load_config(SIM1, ["scenario.duration_s=15", f"estimator.deadband_counts={db}"])
+        out[db] = make_report(simulate(cfg), [(10.0, 15.0)], cfg["plant.input_limit_v"])
+    return out
+
+
+def test_deadband_lowers_input_total_variation(deadband_reports):
+    """Why estimator.deadband_counts defaults to 0.5: quantisation steps otherwise reach the
+    main-rotor voltage amplified (docs/controller.md), and the rotors chatter."""
+    without, with_ = deadband_reports[0.0], deadband_reports[0.5]
+    for rotor in ("tail", "main"):
+        key = f"{rotor}_total_variation_v"
+        assert with_["control_effort"][key] < 0.8 * without["control_effort"][key]
+    # ... without giving up tracking: late errors stay within a count or so of each other
+    q_deg = 360 / 4096
+    for axis in ("yaw", "pitch"):
+        assert (with_["windows"][0][axis]["max_abs_err_deg"]
+                <= without["windows"][0][axis]["max_abs_err_deg"] + 1.5 * q_deg)
