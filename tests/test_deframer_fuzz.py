@@ -86,6 +86,15 @@ def test_overflow_is_counted_once_and_the_next_frame_arrives():
     assert deframer.counters.overflow == 1 and deframer.counters.errors == 1
 
 
+def test_overflow_after_a_frame_in_the_same_chunk_discards_up_to_the_next_delimiter():
+    first, second = Sample(1, *range(9)), Sample(2, *range(9))
+    deframer = Deframer()
+    junk = bytes(range(1, 71))
+    got = deframer.feed(encode(first) + junk) + deframer.feed(junk + b"\0" + encode(second))
+    assert typed(got) == typed([first, second])
+    assert deframer.counters.overflow == 1 and deframer.counters.errors == 1
+
+
 # --- the acceptance fuzz: 100 000 random and mutated streams --------------------------------
 
 STREAMS = int(os.environ.get("HIL_FUZZ_STREAMS", "100000"))

@@ -322,6 +322,16 @@ def test_watchdog_zeroes_the_outputs_within_one_tick_latches_and_keeps_streaming
     assert rig.device.faults == Fault.WATCHDOG and rig.device.outputs_mv == (0, 0)
 
 
+def test_watchdog_expires_at_the_first_tick_a_full_timeout_after_the_last_feed():
+    rig = Rig()
+    rig.ready(watchdog=5000)
+    rig.at(1000)
+    rig.arm()  # received at 1000, after tick 1: the last feed
+    assert all(bits(s.status) & Status.ARMED for s in samples(rig.at(5000)))
+    status, s = rig.at(6000)  # 6000 - 1000 = 5000: expired, this tick at 0 V
+    assert type(status) is DeviceStatus and bits(s.status) & Status.WATCHDOG
+
+
 def test_latched_watchdog_refuses_commands_until_arm_with_clear_faults():
     rig = watchdog_rig()
     rig.at(7000)
