@@ -388,6 +388,10 @@ def _merge(base: dict, top: dict, schema, where: str, prefix: str = "") -> dict:
 
 
 def _validate(raw: dict, schema, prefix: str = "") -> dict:
+    for k in raw:  # what _merge has not seen: list-index overrides (``a.0=...``) land here
+        if k not in schema:
+            raise ConfigError(f"{prefix}{k}", "unknown key; known keys here: "
+                              f"{', '.join(sorted(schema))}")
     out = {}
     for k, node in schema.items():
         key = f"{prefix}{k}"

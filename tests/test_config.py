@@ -56,6 +56,8 @@ def bad_files(tmp_path):
 
 @pytest.mark.parametrize("argv,names", [
     (["--set", "controller.bogus=1"], ["controller.bogus", "--set"]),
+    (["--set", "scenario.initial.0=5"], ["scenario.initial.0", "unknown"]),  # index-like key
+    (["--set", "sensors.7=5"], ["sensors.7", "unknown"]),
     (["--set", "scenario.duration_s=abc"], ["scenario.duration_s"]),
     (["--set", "scenario.rate_hz=true"], ["scenario.rate_hz"]),
     (["--set", "controller.disturbance_observer=1"], ["controller.disturbance_observer"]),
