@@ -444,12 +444,6 @@ def cobs_encode(data: bytes) -> bytes:
     bytes
         ``len(data) + 1`` bytes for inputs shorter than 254 bytes; no trailing delimiter.
     """
-    if len(data) < 254:
-        out = bytearray()
-        for piece in data.split(b"\0"):
-            out.append(len(piece) + 1)
-            out += piece
-        return bytes(out)
     out = bytearray()
     pieces = data.split(b"\0")
     last = len(pieces) - 1
@@ -466,36 +460,19 @@ def cobs_encode(data: bytes) -> bytes:
 
 
 def cobs_decode(data: bytes) -> bytes | None:
-    """Decode one COBS block sequence (without its delimiter).
+    """Decode one COBS block sequence (without its delimiter), of any length.
 
     Returns
     -------
     bytes or None
         The decoded bytes, or ``None`` if ``data`` is empty, contains a zero byte, or a code
-        byte points past its end. Never raises.
+        byte points past its end. Never raises. (:func:`decode_frame` has its own copy of this
+        loop, specialised to frames.)
     """
     n = len(data)
     if n == 0 or 0 in data:
         return None
-    out = bytearray(data)
-    i = 0
-    # Every code byte becomes the zero it stands for; a 0xFF code stands for none, so the
-    # rare input that has one takes the general path.
-    while i < n:
-        code = out[i]
-        if code == 0xFF:
-            return _cobs_decode_general(data)
-        out[i] = 0
-        i += code
-    if i != n:
-        return None
-    del out[0]
-    return bytes(out)
-
-
-def _cobs_decode_general(data: bytes) -> bytes | None:
     out = bytearray()
-    n = len(data)
     i = 0
     while i < n:
         code = data[i]
@@ -603,8 +580,9 @@ def decode_frame(encoded: bytes, accept: frozenset[int] | None = None) -> Messag
         return DecodeError.OVERFLOW
     if n == 0 or 0 in encoded:
         return DecodeError.COBS
-    # COBS decoding inline (see cobs_decode). A frame never needs a 0xFF code: in at most
-    # MAX_ENCODED bytes one points past the end, which the loop below refuses.
+    # COBS decoding, specialised to frames: every code byte becomes the zero it stands for,
+    # then the first is dropped. A 0xFF code (no implied zero) would jump 255 bytes, past
+    # the end of any frame, so the length check below refuses it.
     frame = bytearray(encoded)
     i = 0
     while i < n:
