@@ -78,11 +78,13 @@ def next_sample(port: serial.SerialBase, host: HostSession) -> Sample:
     return host.last_sample
 
 
-def handshake(port: serial.SerialBase, host: HostSession, **configure: int) -> None:
+def handshake(port: serial.SerialBase, host: HostSession, watchdog_us: int = 2_000_000) -> None:
+    """HELLO, CONFIGURE, ARM. The long default watchdog keeps a stalled CI machine from
+    failing the round-trip tests; the watchdog test asks for the real one."""
     port.write(host.hello())
     exchange(port, host, lambda: host.state is not LinkState.HELLO_SENT)
     assert host.state is LinkState.OPEN, host.reason
-    port.write(host.configure(**configure))
+    port.write(host.configure(watchdog_us=watchdog_us))
     exchange(port, host, lambda: host.state is LinkState.READY)
     port.write(host.arm())
     exchange(port, host, lambda: host.state is LinkState.ARMED)
@@ -134,10 +136,11 @@ def test_tcp_emulator_is_a_pyserial_socket_url(spawn):
     with serial.serial_for_url(emu.where, timeout=1) as port:
         host = HostSession(0xE3)
         handshake(port, host)
+        first = host.last_sample.seq  # disarmed, it streamed on its clock until the ARM
         for _ in range(50):
             port.write(host.command(host.last_sample.seq, 1, 1))
             next_sample(port, host)
-    assert host.last_sample.seq == 50 and host.samples_lost == 0
+    assert host.last_sample.seq == first + 50 and host.samples_lost == 0
     assert emu.stop()[0] == 0
 
 
@@ -147,10 +150,11 @@ def test_trms_emulator_serves_the_default_scenario(spawn):
         host = HostSession(0xE4)
         handshake(port, host)
         assert host.identity.min_tick_period_us == host.config.tick_period_us
+        first = host.last_sample.seq
         for _ in range(20):
             port.write(host.command(host.last_sample.seq, 0, 1000))
             next_sample(port, host)
-    assert host.last_sample.seq == 20 and host.last_sample.u_main_mv == 1000
+    assert host.last_sample.seq == first + 20 and host.last_sample.u_main_mv == 1000
     assert emu.stop()[0] == 0
 
 
