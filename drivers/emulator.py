@@ -16,6 +16,7 @@ import select
 import socket
 import time
 import tty
+from collections.abc import Callable
 from typing import Protocol
 
 __all__ = ["Endpoint", "PtyLink", "TcpLink", "serve", "monotonic_us"]
@@ -187,7 +188,8 @@ class TcpLink(_Link):
         self.listener.close()
 
 
-def serve(device: Endpoint, link: _Link, stop_fd: int, clock=monotonic_us) -> None:
+def serve(device: Endpoint, link: _Link, stop_fd: int,
+          clock: Callable[[], int] = monotonic_us) -> None:
     """Run ``device`` on ``link`` until ``stop_fd`` becomes readable.
 
     Parameters
