@@ -36,7 +36,8 @@ def plant_params(cfg: Config, check: bool = True) -> TrmsParams:
     scalars = {k: pl[k] for k in ("l_m", "l_t", "l_b", "l_cb", "r_ms", "r_ts", "m_mr", "m_m",
                                   "m_tr", "m_t", "m_cb", "m_b", "m_ms", "m_ts", "f_v", "f_h",
                                   "g")}
-    p = TrmsParams(**scalars, input_limit_v=pl["input_limit_v"], tail=_rotor(cfg, "tail"),
+    p = TrmsParams(**scalars, input_limit_v=pl["input_limit_v"],
+                   centrifugal_term=pl["centrifugal_term"], tail=_rotor(cfg, "tail"),
                    main=_rotor(cfg, "main"))
     if check:
         s_min, lim = pl["rotor_slope_min_n_per_v"], pl["input_limit_v"]

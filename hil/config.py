@@ -224,6 +224,9 @@ SCHEMA: dict = {
         "description": Text("", "what this plant is (presets say where the numbers come from)"),
         **{k: Number(None, doc, lo=0) for k, doc in _PLANT_SCALARS.items()},
         "input_limit_v": Number(2.5, "input range of both rotors, ± (V)", lo=0, lo_open=True),
+        "centrifugal_term": Choice("paper", "pitch centrifugal torque: eq. 69's (A+B+C) "
+                                   "or the energy-conserving Lagrangian (E-D) (docs/plant.md)",
+                                   ("paper", "lagrangian")),
         "rotor_slope_min_n_per_v": Number(
             0.01, "smallest thrust slope dF/du allowed over the input range (N/V): "
             "Assumption 2", lo=0, lo_open=True),

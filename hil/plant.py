@@ -129,6 +129,7 @@ class TrmsParams:
     f_h: float = 0.0095
     g: float = 9.81
     input_limit_v: float = 2.5
+    centrifugal_term: str = "paper"
     tail: RotorMap = field(default_factory=lambda: RotorMap("tail"))
     main: RotorMap = field(default_factory=lambda: RotorMap("main"))
 
@@ -178,6 +179,16 @@ class TrmsParams:
         s, c = math.sin(pitch), math.cos(pitch)
         return self.D * s * s + self.E * c * c + self.F
 
+    @property
+    def K_cent(self) -> float:
+        """Coefficient of the pitch centrifugal torque ``-K Ω_h² cos α_v sin α_v``.
+
+        ``"paper"``: eq. 69's ``A + B + C`` (kg m; not an inertia, and the model then does not
+        conserve energy); ``"lagrangian"``: ``E - D`` (kg m²), i.e. ``+½ dJ_h/dα_v Ω_h²``, the
+        term a Lagrangian derivation from the same ``J_h`` gives (docs/plant.md).
+        """
+        return self.A + self.B + self.C if self.centrifugal_term == "paper" else self.E - self.D
+
     def rest_pitch(self) -> float:
         """Pitch (rad) where gravity balances with zero thrust."""
         return math.atan2(self.A - self.B, self.C)
@@ -218,7 +229,7 @@ def _thrust_fn(r: RotorMap):
 
 def make_rhs(p: TrmsParams):
     """``rhs(x, u_tail, u_main, dist)`` of eq. 69 with the constants of ``p`` bound once."""
-    A_B, ABC, C = p.A - p.B, p.A + p.B + p.C, p.C
+    A_B, K_cent, C = p.A - p.B, p.K_cent, p.C
     D, E, F, D_E2 = p.D, p.E, p.F, 2.0 * (p.D - p.E)
     Jv, g, lm, lt, fh, fv = p.J_v, p.g, p.l_m, p.l_t, p.f_h, p.f_v
     Ttr, Tmr = p.tail.time_constant_s, p.main.time_constant_s
@@ -244,7 +255,7 @@ def make_rhs(p: TrmsParams):
             dist.effectiveness_main * thrust_m(uv) * lm
             - fv * wv
             + g * (A_B * c - C * s)
-            - wh * wh * ABC * c * s
+            - wh * wh * K_cent * c * s
             + rxn_v * (u_tail - uh)
             + dist.torque_pitch_nm
         ) / Jv

@@ -21,7 +21,7 @@ from hil.errors import ConfigError
 from hil.pipeline import ControlPipeline
 from hil.recording import TruncatedRecordingWarning, open_recording
 from hil.report import RunTrace
-from hil.tick_topics import CONTROL, SAMPLE, TIMING
+from hil.tick_topics import CONTROL, SAMPLE
 
 __all__ = ["load_recording", "replay", "trace_from_recording", "ReplayResult"]
 
@@ -60,9 +60,8 @@ def trace_from_recording(rec, cfg: Config) -> RunTrace:
 
 
 def timing_from_recording(rec) -> dict | None:
-    if TIMING not in rec.topics:
-        return None
-    t = rec.columns(TIMING)
+    """The report's timing section from the recorded per-tick timing (None if empty)."""
+    t = rec.columns(SAMPLE)
     if not len(t["compute_us"]):
         return None
 

@@ -1,16 +1,18 @@
 """What every tick records: the per-tick MCAP topics and how a tick fills them.
 
-Three per-tick topics (``docs/recording.md`` lists every field with its unit):
+Two per-tick topics (``docs/recording.md`` lists every field with its unit):
 
 - ``/trms/sample``  the sample as the device sent it (raw counts, the command in effect, the
-  status bits) and in SI units. Everything replay needs, bit for bit.
+  status bits) and in SI units — everything replay needs, bit for bit — and the tick's
+  timing: device and host time, compute time, lateness, missed ticks, stale commands and the
+  link's counters.
 - ``/trms/control`` the reference, the state estimate, the controller's internals
   (z, z̄, ε, ξ, v, v_f, d̂), the requested (unsaturated) input and the command sent.
-- ``/trms/timing``  device and host time, compute time, lateness, missed ticks, stale commands
-  and the link's counters.
 
 Values that replay compares (counts, commands, the requested input) are stored exactly
-(integers, float64); estimates and internals, which only get plotted, as float32.
+(integers, float64); estimates and internals, which only get plotted, as float32; times and
+counters as integers (they compress to almost nothing). Each topic costs about 21 bytes per
+tick whatever its fields, which is why timing rides with the sample.
 """
 
 from __future__ import annotations
@@ -25,9 +27,10 @@ from pathlib import Path
 import hil
 from hil.config import Config
 
-__all__ = ["TOPICS", "SAMPLE", "CONTROL", "TIMING", "TickLogger", "run_metadata"]
+__all__ = ["TOPICS", "SAMPLE", "CONTROL", "FIELD_DOCS", "TickLogger", "run_metadata",
+           "fields_markdown"]
 
-SAMPLE, CONTROL, TIMING = "/trms/sample", "/trms/control", "/trms/timing"
+SAMPLE, CONTROL = "/trms/sample", "/trms/control"
 
 _AXES = ("yaw", "pitch")
 _ROTORS = ("tail", "main")
@@ -45,6 +48,9 @@ TOPICS: dict[str, list[tuple[str, str]]] = {
         ("u_tail_in_effect_mv", "int16"), ("u_main_in_effect_mv", "int16"),
         ("yaw_rad", "float64"), ("pitch_rad", "float64"),
         ("omega_tail_rad_s", "float32"), ("omega_main_rad_s", "float32"),
+        ("t_host_us", "uint32"), ("compute_us", "float32"), ("lateness_us", "float32"),
+        ("missed_ticks", "uint32"), ("stale_commands", "uint32"),
+        ("frames", "uint32"), ("bad_frames", "uint32"), ("samples_lost", "uint32"),
     ],
     CONTROL: [
         ("ref_yaw_rad", "float64"), ("ref_pitch_rad", "float64"),
@@ -61,12 +67,74 @@ TOPICS: dict[str, list[tuple[str, str]]] = {
         ("u_req_tail_v", "float64"), ("u_req_main_v", "float64"),
         ("cmd_tail_mv", "int16"), ("cmd_main_mv", "int16"),
     ],
-    TIMING: [
-        ("t_host_s", "float64"), ("compute_us", "float32"), ("lateness_us", "float32"),
-        ("missed_ticks", "uint32"), ("stale_commands", "uint32"),
-        ("frames", "uint32"), ("bad_frames", "uint32"), ("samples_lost", "uint32"),
-    ],
 }
+
+_ZBAR = "compensated tracking error z - eps"
+FIELD_DOCS: dict[str, tuple[str, str]] = {
+    "tick": ("", "tick index of the run (0 = first armed sample)"),
+    "t_device_us": ("µs", "device time of the sample (since its boot)"),
+    "seq": ("", "sample sequence number on the wire (u16)"),
+    "status": ("", "status bits of the sample (docs/protocol.md)"),
+    "enc_yaw": ("counts", "yaw encoder"), "enc_pitch": ("counts", "pitch encoder"),
+    "tacho_tail": ("counts", "tail rotor tacho"), "tacho_main": ("counts", "main rotor tacho"),
+    "u_tail_in_effect_mv": ("mV", "tail voltage on the output during this tick"),
+    "u_main_in_effect_mv": ("mV", "main voltage on the output during this tick"),
+    "yaw_rad": ("rad", "measured yaw"), "pitch_rad": ("rad", "measured pitch"),
+    "omega_tail_rad_s": ("rad/s", "measured tail rotor speed"),
+    "omega_main_rad_s": ("rad/s", "measured main rotor speed"),
+    "t_host_us": ("µs", "host receive time since the run started"),
+    "compute_us": ("µs", "sample received to command written"),
+    "lateness_us": ("µs", "arrival delay against the earliest arrival (0 in lockstep)"),
+    "missed_ticks": ("", "running total of ticks skipped or lost"),
+    "stale_commands": ("", "running total of ticks the device saw no new command"),
+    "frames": ("", "running total of good frames received"),
+    "bad_frames": ("", "running total of bad frames (COBS, length, CRC, type)"),
+    "samples_lost": ("", "running total of samples missing from the sequence"),
+    "ref_yaw_rad": ("rad", "yaw reference x_d"), "ref_pitch_rad": ("rad", "pitch reference"),
+    "ref_yaw_rate_rad_s": ("rad/s", "yaw reference rate"),
+    "ref_pitch_rate_rad_s": ("rad/s", "pitch reference rate"),
+    "est_yaw_rad": ("rad", "estimated yaw"), "est_pitch_rad": ("rad", "estimated pitch"),
+    "est_yaw_rate_rad_s": ("rad/s", "estimated yaw rate"),
+    "est_pitch_rate_rad_s": ("rad/s", "estimated pitch rate"),
+    "est_u_tail_v": ("V", "estimated lagged tail voltage u_hh"),
+    "est_u_main_v": ("V", "estimated lagged main voltage u_vv"),
+    "z1_yaw": ("rad", "z1 = x_d - x1"), "z1_pitch": ("rad", "z1 = x_d - x1"),
+    "z2_yaw": ("rad/s", "z2 = v1f - x2"), "z2_pitch": ("rad/s", "z2 = v1f - x2"),
+    "z3_tail": ("N", "z3 = v2f - rho1(x3)"), "z3_main": ("N", "z3 = v2f - rho1(x3)"),
+    "zbar1_yaw": ("rad", _ZBAR), "zbar1_pitch": ("rad", _ZBAR),
+    "zbar2_yaw": ("rad/s", _ZBAR), "zbar2_pitch": ("rad/s", _ZBAR),
+    "zbar3_tail": ("N", _ZBAR), "zbar3_main": ("N", _ZBAR),
+    "eps1_yaw": ("rad", "command-filter compensation eps1"),
+    "eps1_pitch": ("rad", "command-filter compensation eps1"),
+    "eps2_yaw": ("rad/s", "command-filter compensation eps2"),
+    "eps2_pitch": ("rad/s", "command-filter compensation eps2"),
+    "eps3_tail": ("N", "saturation compensation eps3"),
+    "eps3_main": ("N", "saturation compensation eps3"),
+    "xi2_yaw": ("rad", "integral of zbar2"), "xi2_pitch": ("rad", "integral of zbar2"),
+    "v1_yaw": ("rad/s", "virtual control v1"), "v1_pitch": ("rad/s", "virtual control v1"),
+    "v2_tail": ("N", "virtual control v2 (thrust)"), "v2_main": ("N", "virtual control v2"),
+    "v1f_yaw": ("rad/s", "filtered v1"), "v1f_pitch": ("rad/s", "filtered v1"),
+    "v2f_tail": ("N", "filtered v2"), "v2f_main": ("N", "filtered v2"),
+    "dhat2_yaw": ("rad/s²", "disturbance estimate d̂1 of eq. 78 (yaw)"),
+    "dhat2_pitch": ("rad/s²", "disturbance estimate d̂1 of eq. 78 (pitch)"),
+    "u_req_tail_v": ("V", "controller output before saturation"),
+    "u_req_main_v": ("V", "controller output before saturation"),
+    "cmd_tail_mv": ("mV", "command sent (saturated, quantised)"),
+    "cmd_main_mv": ("mV", "command sent (saturated, quantised)"),
+}
+
+
+def fields_markdown() -> str:
+    """The per-tick field table of ``docs/recording.md`` (a test keeps the doc in sync)."""
+    from hil.recording.schema import validate_topics
+
+    rows = ["| topic | field | type | unit | meaning | CDR offset |", "|---|---|---|---|---|---|"]
+    for layout in validate_topics(TOPICS):
+        for (name, ftype), offset in zip(layout.fields, layout.field_offsets):
+            unit, meaning = FIELD_DOCS[name]
+            rows.append(f"| `{layout.topic}` | `{name}` | {ftype} | {unit} | {meaning} | "
+                        f"{offset} |")
+    return "\n".join(rows) + "\n"
 
 
 class TickLogger:
@@ -76,26 +144,27 @@ class TickLogger:
     logged at ``t0_ns + k * period_ns``, so the log times of a replay match the original's.
     """
 
+    NO_TIMING = (0, 0.0, 0.0, 0, 0, 0, 0, 0)
+
     def __init__(self, recorder, t0_ns: int, period_ns: int):
         self.rec = recorder
         self.t0_ns, self.period_ns = t0_ns, period_ns
         self._sample = recorder.topic(SAMPLE)
         self._control = recorder.topic(CONTROL)
-        self._timing = recorder.topic(TIMING)
 
     def log(self, k: int, pipe, sample: tuple, t_device_us: int, seq: int, status: int,
-            timing: tuple) -> None:
+            timing: tuple = NO_TIMING) -> None:
         """Record tick ``k`` after ``pipe.tick`` computed its command.
 
         ``sample`` is ``(enc_yaw, enc_pitch, tacho_tail, tacho_main, u_tail_mv, u_main_mv)``;
-        ``timing`` is ``(t_host_s, compute_us, lateness_us, missed, stale, frames, bad_frames,
-        samples_lost)``.
+        ``timing`` is ``(t_host_us, compute_us, lateness_us, missed, stale, frames,
+        bad_frames, samples_lost)``.
         """
         t = self.t0_ns + k * self.period_ns
         log = self.rec.log
         si = pipe.si
         log(self._sample, t, (k, t_device_us & 0xFFFF_FFFF, seq, status, *sample,
-                              si[0], si[1], si[2], si[3]))
+                              si[0], si[1], si[2], si[3], *timing))
         st = pipe.ctl_state
         z, zb, eps, v = st.z, st.zbar, st.eps, st.v
         ref, x = pipe.ref, pipe.x_hat
@@ -104,7 +173,6 @@ class TickLogger:
             *z[0], *z[1], *z[2], *zb[0], *zb[1], *zb[2], *eps[0], *eps[1], *eps[2],
             *st.xi[1], *v[0], *v[1], *st.vf[0], *st.vf[1], *st.dhat[1],
             st.u_requested[0], st.u_requested[1], pipe.mv[0], pipe.mv[1]))
-        log(self._timing, t, timing)
 
 
 def _git_revision() -> str:

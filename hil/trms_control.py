@@ -50,7 +50,7 @@ class TrmsGains:
 def trms_steps(p: TrmsParams, gains: TrmsGains, observer: bool = True,
                integrator: bool = True) -> list[Step]:
     """The three ``hil.dobc.Step`` of the TRMS for parameters ``p`` (the nominal model)."""
-    A_B, ABC, C = p.A - p.B, p.A + p.B + p.C, p.C
+    A_B, K_cent, C = p.A - p.B, p.K_cent, p.C
     D, E, F, D_E = p.D, p.E, p.F, p.D - p.E
     Jv, g, lm, lt, fh, fv = p.J_v, p.g, p.l_m, p.l_t, p.f_h, p.f_v
     tail, main = p.tail, p.main
@@ -74,7 +74,7 @@ def trms_steps(p: TrmsParams, gains: TrmsGains, observer: bool = True,
         s, c = math.sin(av), math.cos(av)
         jh = D * s * s + E * c * c + F
         fh_ = (-fh * wh - Jmr_kv * x[5] * wv * s - wh * wv * D_E * 2.0 * s * c) / jh
-        fv_ = (-fv * wv + g * (A_B * c - C * s) - wh * wh * ABC * c * s) / Jv
+        fv_ = (-fv * wv + g * (A_B * c - C * s) - wh * wh * K_cent * c * s) / Jv
         return (fh_, fv_)
 
     def g1(t, x, u, params):

@@ -1,6 +1,5 @@
 """Topic declarations: validation, ros2msg text, CDR layout, the docs table."""
 
-import importlib.util
 import re
 import struct
 from pathlib import Path
@@ -18,7 +17,6 @@ from hil.recording.schema import (
     cdr_layout,
     parse_ros2msg,
     schema_name_for,
-    topics_markdown_table,
 )
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -99,13 +97,9 @@ def test_schema_names_are_ros2_style():
 
 
 def test_docs_topic_table_is_the_generated_one():
-    spec = importlib.util.spec_from_file_location(
-        "bench", ROOT / "benchmarks" / "bench_recording.py"
-    )
-    assert spec is not None and spec.loader is not None
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
+    from hil.tick_topics import fields_markdown
+
     text = DOC.read_text()
     start = text.index("<!-- topics-table:start -->") + len("<!-- topics-table:start -->\n")
     end = text.index("<!-- topics-table:end -->")
-    assert text[start:end] == topics_markdown_table(bench.REALISTIC_TOPICS)
+    assert text[start:end] == fields_markdown()

@@ -52,8 +52,7 @@ def run(args) -> int:
                       "these commands")
 
         def on_tick(i, k, pipe, row):
-            logger.log(k, pipe, row, dev_t[i], seqs[i], status[i],
-                       (0.0, 0.0, 0.0, 0, 0, 0, 0, 0))
+            logger.log(k, pipe, row, dev_t[i], seqs[i], status[i])
 
     t0 = time.perf_counter()
     try:

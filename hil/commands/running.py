@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import secrets
 import signal
 import sys
 import time
@@ -73,8 +74,8 @@ def execute(cfg: Config, backend: Backend, args, command: str) -> int:
             logger.log(k, pipe, (sample.enc_yaw, sample.enc_pitch, sample.tacho_tail,
                                  sample.tacho_main, sample.u_tail_mv, sample.u_main_mv),
                        sample.t_us, sample.seq, sample.status,
-                       ((t_rx - t_start) / 1e9, compute_ns / 1e3, late_ns / 1e3, missed_total,
-                        stale_total, frames, bad, lost))
+                       (((t_rx - t_start) // 1000) & 0xFFFF_FFFF, compute_ns / 1e3,
+                        late_ns / 1e3, missed_total, stale_total, frames, bad, lost))
 
         def on_event(level, name, message):
             rec.event(time.time_ns(), _LEVELS.get(level, 2), name, message)
@@ -82,7 +83,7 @@ def execute(cfg: Config, backend: Backend, args, command: str) -> int:
     previous = signal.signal(signal.SIGTERM, _sigterm)
     try:
         runner = Runner(cfg, backend.transport, progress=progress, on_tick=on_tick,
-                        on_event=on_event)
+                        on_event=on_event, session_id=secrets.randbits(32) or 1)
         result = runner.run()
     finally:
         signal.signal(signal.SIGTERM, previous)

@@ -43,11 +43,9 @@ def run(args) -> int:
     on_tick = None
     if rec is not None:
         logger = TickLogger(rec, time.time_ns(), period_ns)
-        t_start = time.perf_counter()
 
         def on_tick(k, pipe, counts, mv_eff, plant):
-            logger.log(k, pipe, (*counts, *mv_eff), k * period_us, k & 0xFFFF, _ARMED,
-                       (time.perf_counter() - t_start, 0.0, 0.0, 0, 0, 0, 0, 0))
+            logger.log(k, pipe, (*counts, *mv_eff), k * period_us, k & 0xFFFF, _ARMED)
 
     t0 = time.perf_counter()
     failure = None
