@@ -9,6 +9,7 @@ SIGTERM and then close the port and exit 0.
 
 from __future__ import annotations
 
+import argparse
 import os
 import signal
 import sys
@@ -46,6 +47,8 @@ def add_parser(sub) -> None:
         timing.add_argument("--free-run", action="store_true",
                             help="tick on the device's own clock, like hardware (the default)")
         add_config_args(p, optional=True)
+        p.add_argument("--exit-with-parent", type=int, metavar="PID", default=None,
+                       help=argparse.SUPPRESS)  # set by hil dry-run for the child it spawns
         p.add_argument("--plant", choices=("trms", "integrator"), default="trms",
                        help="trms: the TRMS model of CONFIG (default); integrator: a double "
                        "integrator per axis at 1 kHz, for protocol work")
@@ -76,6 +79,10 @@ def _plant(args) -> tuple[PlantPort, int, str]:
 def run(args) -> int:
     """Serve until SIGINT/SIGTERM; 0 on a clean stop."""
     name = "fake-device" if args.fake else "emulate"
+    if args.exit_with_parent is not None:
+        from hil.runtime.rt import exit_with_parent
+
+        exit_with_parent(args.exit_with_parent, signal.SIGTERM)
     if args.tcp is not None and not 0 <= args.tcp <= 65535:
         raise UsageError(f"--tcp {args.tcp}: a port is within 0..65535")
     plant, tick_us, what = _plant(args)

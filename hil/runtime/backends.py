@@ -15,6 +15,7 @@ path that skips it.
 
 from __future__ import annotations
 
+import os
 import selectors
 import subprocess
 import sys
@@ -67,13 +68,15 @@ def _mode(query: dict, url: str) -> bool:
 def spawn_emulator(cfg: Config, lockstep: bool) -> tuple[subprocess.Popen, str]:
     """Start ``hil emulate --pty`` on the same config; returns the child and its pty path."""
     cmd = [sys.executable, "-m", "hil", "emulate", "--pty",
-           "--lockstep" if lockstep else "--free-run"]
+           "--lockstep" if lockstep else "--free-run", "--exit-with-parent", str(os.getpid())]
     if cfg.source is not None:
         cmd.append(cfg.source)
     for o in cfg.overrides:
         cmd += ["--set", o]
+    # Its own process group: a Ctrl-C at the terminal (SIGINT to the foreground group) must
+    # reach only the host, which then stops the run safely through the emulator and closes it.
     child = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                             stdin=subprocess.DEVNULL, text=True)
+                             stdin=subprocess.DEVNULL, text=True, process_group=0)
     sel = selectors.DefaultSelector()
     sel.register(child.stdout, selectors.EVENT_READ)
     ready = sel.select(EMULATOR_START_TIMEOUT_S)

@@ -14,20 +14,37 @@ import ctypes.util
 import gc
 import sys
 
-__all__ = ["set_timer_slack_ns", "quiet_gc"]
+__all__ = ["set_timer_slack_ns", "exit_with_parent", "quiet_gc"]
 
+_PR_SET_PDEATHSIG = 1
 _PR_SET_TIMERSLACK = 29
 
 
-def set_timer_slack_ns(ns: int = 1) -> bool:
-    """Set this thread's timer slack (Linux ``prctl``); ``False`` where it is not available."""
+def _prctl(option: int, arg: int) -> bool:
     if not sys.platform.startswith("linux"):
         return False
     try:
         libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
-        return libc.prctl(_PR_SET_TIMERSLACK, ctypes.c_ulong(ns), 0, 0, 0) == 0
+        return libc.prctl(option, ctypes.c_ulong(arg), 0, 0, 0) == 0
     except OSError:
         return False
+
+
+def set_timer_slack_ns(ns: int = 1) -> bool:
+    """Set this thread's timer slack (Linux ``prctl``); ``False`` where it is not available."""
+    return _prctl(_PR_SET_TIMERSLACK, ns)
+
+
+def exit_with_parent(parent_pid: int, signum: int) -> bool:
+    """Have the kernel send ``signum`` to this process when its parent dies (Linux), so a
+    child that the host spawned (the emulator of a dry run) never outlives a host killed
+    with SIGKILL. Sends it now if the parent is already gone."""
+    import os
+
+    ok = _prctl(_PR_SET_PDEATHSIG, signum)
+    if os.getppid() != parent_pid:
+        os.kill(os.getpid(), signum)
+    return ok
 
 
 @contextlib.contextmanager

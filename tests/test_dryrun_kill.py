@@ -1,0 +1,79 @@
+"""Kill -9 a real-time dry run after 10 s: `hil recover` restores every tick older than one
+second before the kill, and the emulator the dry run spawned does not outlive it."""
+
+from __future__ import annotations
+
+import os
+import secrets
+import signal
+import subprocess
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hil.cli import main
+from hil.recording import TruncatedRecordingWarning, open_recording
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _processes_with(marker: str) -> list[int]:
+    found = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+            except OSError:
+                continue
+            if marker in cmdline:
+                found.append(int(entry.name))
+    return found
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="Linux process model")
+def test_kill_9_of_a_realtime_dry_run_is_recovered_up_to_one_second_before(tmp_path):
+    broken, fixed = tmp_path / "killed.mcap", tmp_path / "fixed.mcap"
+    seed = secrets.randbelow(10**9)  # marks this run's processes (the emulator gets --set)
+    marker = f"scenario.seed={seed}"
+    # A generous watchdog: this test is about the recording, not about a loaded machine.
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "hil", "dry-run", str(ROOT / "configs" / "paper_sim1.yaml"),
+         "--set", marker, "--set", "runtime.watchdog_ms=500", "-o", str(broken), "--json"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True, cwd=tmp_path)
+    try:
+        time.sleep(11.0)
+        assert proc.poll() is None, proc.stderr.read().decode()
+        killed_at_ns = time.time_ns()
+        os.killpg(proc.pid, signal.SIGKILL)  # the host and its recording writer, at once
+        proc.wait(timeout=10)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    deadline = time.monotonic() + 10
+    while _processes_with(marker) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert _processes_with(marker) == [], "the dry run's emulator outlived its host"
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        open_recording(broken)
+    assert any(issubclass(w.category, TruncatedRecordingWarning) for w in caught)
+
+    assert main(["recover", str(broken), "-o", str(fixed)]) == 0
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the recovered file is complete: no warning
+        rec = open_recording(fixed)
+    sample = rec.columns("/trms/sample")
+    control = rec.columns("/trms/control")
+    ticks = sample["tick"]
+    assert len(ticks) == len(control["cmd_main_mv"]) > 8000  # ~10 s of a 1 kHz run
+    assert np.all(np.diff(ticks.astype(np.int64)) > 0)
+    # Tick k is logged at t0 + k ms of wall time: every tick older than 1 s before the kill
+    # must be there, i.e. the newest recovered tick is at most 1 s older than the kill.
+    assert (killed_at_ns - int(sample["log_time_ns"][-1])) / 1e9 < 1.0
+    # And the config came along: a replay of the recovered file reproduces its commands.
+    assert main(["replay", str(fixed), "--verify"]) == 0
