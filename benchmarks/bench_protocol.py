@@ -3,13 +3,16 @@
 - ``codec_pair_us``: encode + decode (through the deframer, as on the link) of one SAMPLE and
   one COMMAND, in µs per pair: ``{"median", "p99"}`` over batches. Target: median <= 10 µs.
 - ``pty_roundtrips_per_s``: a lockstep ``hil emulate --plant integrator`` in a child process,
-  driven over its pty by pyserial and ``drivers.host.HostSession``; SAMPLE -> COMMAND -> next
-  SAMPLE round trips per second, the median over windows. Target: >= 5000. The stand-in
-  plant keeps the figure about the link and the protocol, not the TRMS integration.
+  its pty opened with pyserial and driven by ``drivers.host.HostSession``; SAMPLE -> COMMAND
+  -> next SAMPLE round trips per second, the median over windows. Target: >= 5000. The loop
+  reads and writes the port's descriptor directly, as the host runtime does (pyserial's
+  ``write`` adds two ``select`` calls). The stand-in plant keeps the figure about the link and
+  the protocol, not the TRMS integration.
 """
 
 from __future__ import annotations
 
+import os
 import select
 import statistics
 import subprocess
@@ -69,13 +72,16 @@ def pty_roundtrips_per_s(windows: int = 7, per_window: int = 3000) -> float:
             port.write(host.arm())
             _read_until(port, host, lambda: host.state is LinkState.ARMED)
             rates = []
+            fd = port.fd
             for w in range(windows + 1):  # the first window warms up
                 t0 = time.perf_counter()
                 for _ in range(per_window):
                     last = host.last_sample
-                    port.write(host.command(last.seq, 100, -100))
+                    os.write(fd, host.command(last.seq, 100, -100))
                     while host.last_sample is last:
-                        host.feed(port.read(port.in_waiting or 1))
+                        if not select.select([fd], [], [], 1.0)[0]:
+                            raise RuntimeError("no sample within 1 s")
+                        host.feed(os.read(fd, 4096))
                 if w:
                     rates.append(per_window / (time.perf_counter() - t0))
             if host.state is not LinkState.ARMED or host.samples_lost:
