@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from drivers.codec import Mode, Sample, Status, seq_diff
+from drivers.codec import Ack, Mode, Sample, Status, seq_diff
 from drivers.host import HostSession, LinkState
 from hil.config import Config
 from hil.errors import RunError
@@ -153,7 +153,7 @@ class Runner:
         end = time.monotonic() + timeout_s
         s = self.session
         while not ok():
-            if s.state in (LinkState.REFUSED, LinkState.LOST):
+            if s.state in (LinkState.REFUSED, LinkState.LOST, LinkState.FAULTED):
                 raise RunError(f"{what}: {s.reason}")
             if s.last_nack is not None and s.state in (LinkState.OPEN, LinkState.READY) \
                     and s.reason:
@@ -224,11 +224,14 @@ class Runner:
                     s.last_sample.seq if s.last_sample is not None else 0)
                 tr.write(s.command(ref, 0, 0))
                 tr.write(s.disarm())
+                disarm_seq = s.last_seq
                 outcome = "commanded 0 V and DISARM; no acknowledgement"
                 end = time.monotonic() + 0.2
                 while time.monotonic() < end:
-                    s.feed(tr.read(0.02))
-                    if s.state not in (LinkState.ARMED, LinkState.ARMING, LinkState.FAULTED):
+                    # The ACK of this DISARM, not a state: a lost session (a reboot, a
+                    # loopback port) is not armed either, and acknowledged nothing.
+                    if any(type(m) is Ack and m.ref_seq == disarm_seq
+                           for m in s.feed(tr.read(0.02))):
                         outcome = "commanded 0 V and DISARM; the device acknowledged"
                         break
         except Exception as exc:  # the link is gone: the device watchdog takes over
@@ -249,9 +252,11 @@ class Runner:
                                 np.zeros(ticks), np.zeros(ticks))
         set_timer_slack_ns(1)
         try:
-            self._open()
-            self._set_phase("running")
+            # Collect before ARM: a full collection (tens of ms on a loaded machine) right
+            # after it would outlast the device's watchdog before the first command.
             with quiet_gc():
+                self._open()
+                self._set_phase("running")
                 self._loop(ticks)
             self.result.phase = "done"
         except KeyboardInterrupt as exc:
