@@ -195,10 +195,8 @@ def test_every_message_type_round_trips(msg):
     assert typed(Deframer().feed(wire)) == typed([msg])
 
 
-@pytest.mark.parametrize("spec", SPECS, ids=lambda s: s.name)
+@pytest.mark.parametrize("spec", [s for s in SPECS if s.field_types], ids=lambda s: s.name)
 def test_a_frame_one_byte_short_is_a_length_error(spec):
-    if not spec.field_types:
-        pytest.skip("no payload to shorten")
     msg = spec.cls(0, *(RANGES[t][1] for t in spec.field_types))
     empty = encode_frame(spec.type_id, 0, b"")  # header + CRC only
     full = cobs_decode(encode(msg)[:-1])
