@@ -33,7 +33,8 @@ def discover() -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(prog="python -m benchmarks",
+                                     description=__doc__.split("\n")[0])
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("names", nargs="*", help="benchmark keys to run (default: all)")
     parser.add_argument("--list", action="store_true", help="list the benchmark keys and exit")

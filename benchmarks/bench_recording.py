@@ -58,16 +58,13 @@ def record_us_per_tick() -> dict:
     spent: list[int] = []
     with tempfile.TemporaryDirectory() as d:
         rec, _ = open_run_recording(cfg, "bench", "inproc free-run", Path(d) / "rt.mcap")
-        logger = TickLogger(rec, time.time_ns(), round(cfg.sample_time_s * 1e9))
         clock = time.perf_counter_ns
+        hook = TickLogger(rec, time.time_ns(), round(cfg.sample_time_s * 1e9)).runner_hook(
+            clock())
 
-        def on_tick(k, pipe, sample, timing, counters):
+        def on_tick(*args):
             t0 = clock()
-            logger.log(k, pipe, (sample.enc_yaw, sample.enc_pitch, sample.tacho_tail,
-                                 sample.tacho_main, sample.u_tail_mv, sample.u_main_mv),
-                       sample.t_us, sample.seq, sample.status,
-                       (0, timing[1] / 1e3, timing[2] / 1e3, timing[3], timing[4],
-                        *counters))
+            hook(*args)
             spent.append(clock() - t0)
 
         backend = open_backend("inproc://emulator?mode=free-run", cfg)

@@ -174,6 +174,21 @@ class TickLogger:
             *st.xi[1], *v[0], *v[1], *st.vf[0], *st.vf[1], *st.dhat[1],
             st.u_requested[0], st.u_requested[1], pipe.mv[0], pipe.mv[1]))
 
+    def runner_hook(self, t_start_ns: int):
+        """An ``on_tick`` for ``hil.runtime.runner.Runner`` that logs each device tick;
+        ``t_start_ns`` is the ``perf_counter_ns`` the host times are counted from."""
+        log = self.log
+
+        def on_tick(k, pipe, sample, timing, counters):
+            t_rx, compute_ns, late_ns, missed, stale = timing
+            log(k, pipe, (sample.enc_yaw, sample.enc_pitch, sample.tacho_tail,
+                          sample.tacho_main, sample.u_tail_mv, sample.u_main_mv),
+                sample.t_us, sample.seq, sample.status,
+                (((t_rx - t_start_ns) // 1000) & 0xFFFF_FFFF, compute_ns / 1e3, late_ns / 1e3,
+                 missed, stale, *counters))
+
+        return on_tick
+
 
 def _git_revision() -> str:
     root = Path(__file__).resolve().parent.parent

@@ -65,17 +65,8 @@ def execute(cfg: Config, backend: Backend, args, command: str) -> int:
         raise
     on_tick = on_event = None
     if rec is not None:
-        logger = TickLogger(rec, time.time_ns(), round(cfg.sample_time_s * 1e9))
-        t_start = time.perf_counter_ns()
-
-        def on_tick(k, pipe, sample, timing, counters):
-            t_rx, compute_ns, late_ns, missed_total, stale_total = timing
-            frames, bad, lost = counters
-            logger.log(k, pipe, (sample.enc_yaw, sample.enc_pitch, sample.tacho_tail,
-                                 sample.tacho_main, sample.u_tail_mv, sample.u_main_mv),
-                       sample.t_us, sample.seq, sample.status,
-                       (((t_rx - t_start) // 1000) & 0xFFFF_FFFF, compute_ns / 1e3,
-                        late_ns / 1e3, missed_total, stale_total, frames, bad, lost))
+        on_tick = TickLogger(rec, time.time_ns(), round(cfg.sample_time_s * 1e9)).runner_hook(
+            time.perf_counter_ns())
 
         def on_event(level, name, message):
             rec.event(time.time_ns(), _LEVELS.get(level, 2), name, message)
