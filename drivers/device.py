@@ -76,7 +76,13 @@ DELAY_TICKS = 1
 
 _INT32_MAX = 0x7FFF_FFFF
 _INT16_MAX = 0x7FFF
-_BASE_STATUS = Status.CONFIGURED
+# Plain ints for the per-tick path: an IntFlag operation costs about a microsecond.
+_BASE_STATUS = int(Status.CONFIGURED)
+_S_ARMED, _S_FAULT, _S_WATCHDOG, _S_LOCKSTEP = (int(Status.ARMED), int(Status.FAULT),
+                                                 int(Status.WATCHDOG), int(Status.LOCKSTEP))
+_S_CLAMPED, _S_STALE, _S_SENSOR_RANGE = (int(Status.CLAMPED), int(Status.STALE),
+                                          int(Status.SENSOR_RANGE))
+_F_WATCHDOG = int(Fault.WATCHDOG)
 
 
 def default_watchdog_us(tick_period_us: int) -> int:
@@ -324,14 +330,14 @@ class DeviceCore:
     def _status_bits(self) -> int:
         bits = _BASE_STATUS if self._streaming else 0
         if self._armed:
-            bits |= Status.ARMED
+            bits |= _S_ARMED
         if self._faults:
-            bits |= Status.FAULT
-            if self._faults & Fault.WATCHDOG:
-                bits |= Status.WATCHDOG
+            bits |= _S_FAULT
+            if self._faults & _F_WATCHDOG:
+                bits |= _S_WATCHDOG
         if self.lockstep:
-            bits |= Status.LOCKSTEP
-        return int(bits)
+            bits |= _S_LOCKSTEP
+        return bits
 
     def _identify(self, result: ErrorCode, session: int) -> bytes:
         return encode(Identify(
@@ -389,11 +395,11 @@ class DeviceCore:
             lim = self._limit_mv
             ut, um = self._cmd_tail, self._cmd_main
             if ut > lim or ut < -lim or um > lim or um < -lim:
-                status |= Status.CLAMPED
+                status |= _S_CLAMPED
                 ut = lim if ut > lim else (-lim if ut < -lim else ut)
                 um = lim if um > lim else (-lim if um < -lim else um)
             if not self._new_cmd:
-                status |= Status.STALE
+                status |= _S_STALE
                 self._stale_ticks += 1
         else:
             ut = um = 0
@@ -403,7 +409,7 @@ class DeviceCore:
         if (yaw > _INT32_MAX or yaw < -_INT32_MAX or pitch > _INT32_MAX or pitch < -_INT32_MAX
                 or tail > _INT16_MAX or tail < -_INT16_MAX or main > _INT16_MAX
                 or main < -_INT16_MAX):
-            status |= Status.SENSOR_RANGE
+            status |= _S_SENSOR_RANGE
             yaw, pitch = _sat(yaw, _INT32_MAX), _sat(pitch, _INT32_MAX)
             tail, main = _sat(tail, _INT16_MAX), _sat(main, _INT16_MAX)
         seq = self._tick & 0xFFFF

@@ -18,20 +18,39 @@ __all__ = ["RunTrace", "make_report", "parse_window", "format_report"]
 
 @dataclass
 class RunTrace:
-    """Per-tick arrays of a run (``n`` ticks filled out of the preallocated length)."""
+    """Per-tick arrays of a run (``n`` ticks filled out of the preallocated length).
+
+    ``rows`` is one ``(ticks, 9)`` array, written a row per tick in one assignment (the loop's
+    bookkeeping); ``t``, ``ref``, ``meas``, ``u_req`` and ``u_cmd`` are views of its columns.
+    """
 
     rate_hz: float
-    t: np.ndarray
-    ref: np.ndarray       # (n, 2) rad
-    meas: np.ndarray      # (n, 2) rad
-    u_req: np.ndarray     # (n, 2) V, controller output before saturation
-    u_cmd: np.ndarray     # (n, 2) V, command sent (saturated, mV-quantised)
+    rows: np.ndarray      # (ticks, 9): t, ref (2), meas (2), u_req (2), u_cmd (2)
     n: int = 0
 
     @classmethod
     def allocate(cls, ticks: int, rate_hz: float) -> RunTrace:
-        return cls(rate_hz, np.zeros(ticks), np.zeros((ticks, 2)), np.zeros((ticks, 2)),
-                   np.zeros((ticks, 2)), np.zeros((ticks, 2)))
+        return cls(rate_hz, np.zeros((ticks, 9)))
+
+    @property
+    def t(self) -> np.ndarray:
+        return self.rows[:, 0]
+
+    @property
+    def ref(self) -> np.ndarray:      # rad
+        return self.rows[:, 1:3]
+
+    @property
+    def meas(self) -> np.ndarray:     # rad, measured angles
+        return self.rows[:, 3:5]
+
+    @property
+    def u_req(self) -> np.ndarray:    # V, controller output before saturation
+        return self.rows[:, 5:7]
+
+    @property
+    def u_cmd(self) -> np.ndarray:    # V, command sent (saturated, mV-quantised)
+        return self.rows[:, 7:9]
 
 
 def parse_window(text: str) -> tuple[float, float]:

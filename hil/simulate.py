@@ -57,17 +57,15 @@ def simulate(cfg: Config, on_tick: Callable | None = None) -> RunTrace:
     tr = RunTrace.allocate(ticks, cfg["scenario.rate_hz"])
     Ts = cfg.sample_time_s
     mv_eff = (0, 0)
-    t_arr, ref_arr, meas_arr, ureq_arr, ucmd_arr = tr.t, tr.ref, tr.meas, tr.u_req, tr.u_cmd
+    rows = tr.rows
     ideal = pipe.ideal
     for k in range(ticks):
         counts = plant.read()
         mv = pipe.tick(k, counts, mv_eff, plant.x if ideal else None)
-        si, ref, xh = pipe.si, pipe.ref, pipe.x_hat
-        t_arr[k] = k * Ts
-        ref_arr[k] = ref[0], ref[1]
-        meas_arr[k] = (plant.x[0], plant.x[1]) if ideal else (si[0], si[1])
-        ureq_arr[k] = pipe.ctl_state.u_requested
-        ucmd_arr[k] = mv_to_volts(mv[0]), mv_to_volts(mv[1])
+        si, ref, xh, ureq = pipe.si, pipe.ref, pipe.x_hat, pipe.ctl_state.u_requested
+        m = plant.x if ideal else si
+        rows[k] = (k * Ts, ref[0], ref[1], m[0], m[1], ureq[0], ureq[1], mv_to_volts(mv[0]),
+                   mv_to_volts(mv[1]))
         tr.n = k + 1
         if on_tick is not None:
             on_tick(k, pipe, counts, mv_eff, plant)

@@ -289,8 +289,7 @@ class Runner:
     def _loop(self, ticks: int) -> None:
         s, tr, pipe, res = self.session, self.transport, self.pipe, self.result
         tr_arr = res.trace
-        t_arr, ref_arr, meas_arr, ureq_arr, ucmd_arr = (tr_arr.t, tr_arr.ref, tr_arr.meas,
-                                                         tr_arr.u_req, tr_arr.u_cmd)
+        rows = tr_arr.rows
         late_arr, comp_arr = res.lateness_us, res.compute_us
         Ts = self.cfg.sample_time_s
         clock = time.perf_counter_ns
@@ -369,20 +368,15 @@ class Runner:
                 if min_offset is None or offset < min_offset:
                     min_offset = offset
                 late_ns = offset - min_offset
-            si = pipe.si
-            t_arr[k] = k * Ts
-            ref_arr[k] = pipe.ref[0], pipe.ref[1]
-            meas_arr[k] = si[0], si[1]
-            ureq_arr[k] = pipe.ctl_state.u_requested
-            ucmd_arr[k] = mv_to_volts(mv[0]), mv_to_volts(mv[1])
+            si, ref, ureq = pipe.si, pipe.ref, pipe.ctl_state.u_requested
+            rows[k] = (k * Ts, ref[0], ref[1], si[0], si[1], ureq[0], ureq[1],
+                       mv_to_volts(mv[0]), mv_to_volts(mv[1]))
             late_arr[k] = late_ns / 1000.0
             comp_arr[k] = (t_done - t_rx) / 1000.0
             tr_arr.n = k + 1
             if last_k >= 0 and k - last_k > 1:  # fill the skipped rows: hold the last values
-                for j in range(last_k + 1, k):
-                    t_arr[j] = j * Ts
-                    ref_arr[j], meas_arr[j] = ref_arr[last_k], meas_arr[last_k]
-                    ureq_arr[j], ucmd_arr[j] = ureq_arr[last_k], ucmd_arr[last_k]
+                rows[last_k + 1:k] = rows[last_k]
+                rows[last_k + 1:k, 0] = np.arange(last_k + 1, k) * Ts
             last_k = k
             if self.on_tick is not None:
                 c = s.counters
