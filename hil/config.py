@@ -377,10 +377,13 @@ def _merge(base: dict, top: dict, schema, where: str, prefix: str = "") -> dict:
             if kind not in node.kinds:
                 raise ConfigError(f"{key}.kind", f"expected one of {', '.join(node.kinds)}; "
                                   f"got {kind!r}")
-            old = base.get(k, {}) if base.get(k, {}).get("kind") == kind else {}
+            prev = base.get(k) or {}
+            # Keys of the same kind carry over (a --set changes one field); another kind
+            # starts from its own defaults.
+            old = {kk: vv for kk, vv in prev.items() if kk != "kind"} \
+                if prev.get("kind") == kind else {}
             sub = {kk: vv for kk, vv in v.items() if kk != "kind"}
-            base[k] = {"kind": kind, **_merge(dict(old), sub, node.kinds[kind], where, key + ".")}
-            base[k] = {"kind": kind, **{kk: vv for kk, vv in base[k].items() if kk != "kind"}}
+            base[k] = {"kind": kind, **_merge(old, sub, node.kinds[kind], where, key + ".")}
         elif isinstance(node, ListOf):
             if not isinstance(v, list):
                 raise ConfigError(key, f"expected a list, got {v!r}")
