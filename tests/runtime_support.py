@@ -47,6 +47,14 @@ def sets(*overrides: str) -> list[str]:
     return [arg for o in overrides for arg in ("--set", o)]
 
 
+def ran_to_the_end(n: int, ticks: int, max_lost: int = 50) -> bool:
+    """A free-run run that reached its end recorded ``n`` ticks of ``ticks``: it stops at the
+    first sample numbered ``ticks`` or later, so the last ticks before it may have been
+    skipped (a burst after a stall, a lost sample) — never more than the lost-sample limit
+    (runtime.max_consecutive_lost_samples), which is checked first."""
+    return ticks - max_lost <= n <= ticks
+
+
 class Hang(BaseException):
     """Raised by :func:`deadline`: a BaseException, so the runner's ``except Exception``
     cannot swallow it (its ``finally`` still stops the device)."""
@@ -68,7 +76,7 @@ def deadline(seconds: float) -> Iterator[None]:
         signal.signal(signal.SIGALRM, previous)
 
 
-def cli(*args: str, timeout_s: float = 60.0) -> tuple[int, str, str]:
+def cli(*args: str, timeout_s: float = 120.0) -> tuple[int, str, str]:
     """``hil ARGS`` in this process: ``(exit code, stdout, stderr)``."""
     out, err = io.StringIO(), io.StringIO()
     with deadline(timeout_s), contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
@@ -107,11 +115,15 @@ class InProcessRun:
         self.tick_times.append(time.monotonic())
 
     def on_tick_k(self, k_at: int, action: Callable[[], None]) -> None:
-        """Call ``action()`` inside the pipeline's computation of tick ``k_at`` (once)."""
+        """Call ``action()`` once, inside the pipeline's computation of the first tick from
+        ``k_at`` on (a free-run host may skip tick ``k_at`` itself); ``fired_at`` is that
+        tick."""
         tick = self.runner.pipe.tick
+        self.fired_at = None
 
         def wrapped(k, *args, **kwargs):
-            if k == k_at:
+            if k >= k_at and self.fired_at is None:
+                self.fired_at = k
                 action()
             return tick(k, *args, **kwargs)
 

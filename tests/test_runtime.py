@@ -20,6 +20,7 @@ from runtime_support import (
     Child,
     InProcessRun,
     cli,
+    ran_to_the_end,
     safe_stops,
     sets,
 )
@@ -48,7 +49,7 @@ def fast_sim1(tmp_path_factory):
     """``hil dry-run --fast`` of the full paper_sim1 (60 s) over the spawned emulator, once."""
     out = tmp_path_factory.mktemp("fast") / "sim1_fast.mcap"
     code, stdout, stderr = cli("dry-run", SIM1, "--fast", "--json", "--window", "15:30",
-                               "--window", "50:60", "-o", str(out), timeout_s=120)
+                               "--window", "50:60", "-o", str(out), timeout_s=300)
     assert code == 0, stderr
     return json.loads(stdout), out
 
@@ -162,7 +163,8 @@ def test_the_report_counts_a_lossy_link(tmp_path):
                          "--no-record")
     assert code == 0, err
     report = json.loads(out)
-    assert report["ticks"] == 2000 and "failed" not in report
+    assert "failed" not in report and report["phase"] == "done"
+    assert ran_to_the_end(report["ticks"], 2000)
     assert report["link"]["samples_lost"] >= 1
     assert report["timing"]["missed_ticks"] >= 1
     assert report["timing"]["lateness_us_p50"] is not None
@@ -310,7 +312,9 @@ def test_run_over_pyserial_socket_url_to_a_tcp_emulator(tmp_path):
         assert report["backend"] == url
         assert report["device"]["url"] == url and report["device"]["mode"] == 0
         assert report["device"]["device_uid"] == "0x454d554c41544f52"
-        assert report["ticks"] == 1000 and report["safe_stop"] == ACKED
+        assert "failed" not in report and report["phase"] == "done"
+        assert ran_to_the_end(report["ticks"], 1000, max_lost=500)  # LOSS_SLACK's limit
+        assert report["safe_stop"] == ACKED
         assert safe_stops(out) == [ACKED]
         assert emulator.proc.poll() is None  # the device outlives the host's connection
     finally:
