@@ -66,6 +66,11 @@ _LIVE = frozenset({LinkState.OPEN, LinkState.CONFIGURING, LinkState.READY, LinkS
                    LinkState.ARMED, LinkState.FAULTED})
 
 
+_BEFORE_STREAM = frozenset({LinkState.CLOSED, LinkState.HELLO_SENT, LinkState.OPEN,
+                            LinkState.CONFIGURING})
+"""States in which a SAMPLE belongs to an earlier session (streaming starts at CONFIGURE)."""
+
+
 class HostSession:
     """One session with one device.
 
@@ -193,6 +198,10 @@ class HostSession:
         self.reason = reason
 
     def _on_sample(self, msg: Sample) -> bool:
+        if self.state in _BEFORE_STREAM:
+            # A device that stayed powered streams the previous session's samples until our
+            # HELLO arrives; they are not this session's and must not become its reference.
+            return False
         last = self.last_sample
         if last is not None:
             gap = seq_diff(msg.seq, last.seq)
@@ -217,7 +226,10 @@ class HostSession:
             if msg.result != ErrorCode.OK:
                 self.identity = msg
                 self.state = LinkState.REFUSED
-                self.reason = f"device refused the session: {_name(msg.result)}"
+                self.reason = (f"device refused the session: {_name(msg.result)} (device "
+                               f"protocol {msg.proto_major}.{msg.proto_minor}, schema "
+                               f"0x{msg.schema_hash:08x}; host {self.proto_major}."
+                               f"{self.proto_minor}, 0x{self.schema_hash:08x})")
             elif msg.session == self.session_id:
                 self.identity = msg
                 self._check_identity(msg)
@@ -242,6 +254,9 @@ class HostSession:
             self.config = msg
             if self.state is LinkState.CONFIGURING:
                 self.state = LinkState.READY
+                # This session's stream starts with the next sample (tick 0).
+                self.last_sample = None
+                self.samples_lost = self.samples_out_of_order = 0
 
     def _on_ack(self, msg: Ack) -> None:
         kind = self._pending.pop(msg.ref_seq, None)

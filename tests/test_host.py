@@ -99,8 +99,17 @@ def test_a_boot_announcement_during_a_session_means_the_device_reset():
     assert link.host.state is LinkState.LOST and "reset" in link.host.reason
 
 
+def test_samples_before_the_session_streams_are_not_its_reference():
+    host = HostSession(S)
+    assert host.feed(encode_sample(7, 5000, 0, 0, 0, 0, 0, 0, 0, 0)) == []
+    host.state = LinkState.READY  # as after CONFIG_REPORT: this session's stream begins
+    got = host.feed(encode_sample(0, 100, 0, 0, 0, 0, 0, 0, 0, 0))
+    assert [s.seq for s in got] == [0] and host.samples_out_of_order == 0
+
+
 def test_the_device_clock_going_back_means_it_reset():
     host = HostSession(S)
+    host.state = LinkState.READY
     host.feed(encode_sample(1, 5000, 0, 0, 0, 0, 0, 0, 0, 0) +
               encode_sample(2, 10, 0, 0, 0, 0, 0, 0, 0, 0))
     assert host.state is LinkState.LOST and "clock went back" in host.reason
@@ -114,12 +123,13 @@ def test_an_echoing_port_is_recognised():
 
 def test_sample_gaps_are_counted_and_stale_samples_dropped():
     host = HostSession(S)
+    host.state = LinkState.READY
     order = [(0xFFFE, 0), (0xFFFF, 1000), (2, 4000), (1, 3000), (2, 4000), (3, 5000)]
     frames = [encode_sample(seq, t, 0, 0, 0, 0, 0, 0, 0, 0) for seq, t in order]
     got = host.feed(b"".join(frames))
     assert [s.seq for s in got] == [0xFFFE, 0xFFFF, 2, 3]
     assert host.samples_lost == 2 and host.samples_out_of_order == 2
-    assert host.state is LinkState.CLOSED  # a late sample is not a clock going back
+    assert host.state is LinkState.READY  # a late sample is not a clock going back
 
 
 def test_a_fault_in_a_sample_or_a_nack_marks_the_session_faulted():

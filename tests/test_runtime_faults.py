@@ -192,14 +192,17 @@ def test_a_soft_limit_ends_the_run():
     assert_device_safe(run)
 
 
-@pytest.mark.parametrize("query, needle", [
-    ("version=2", "device refused the session: VERSION_MISMATCH"),
-    ("schema=0x12345678", "device refused the session: SCHEMA_MISMATCH"),
+@pytest.mark.parametrize("query, needle, device", [
+    ("version=2", "device refused the session: VERSION_MISMATCH", "device protocol 2.0"),
+    ("schema=0x12345678", "device refused the session: SCHEMA_MISMATCH",
+     "schema 0x12345678"),
 ])
-def test_a_device_of_another_protocol_is_refused_at_the_handshake(query, needle):
+def test_a_device_of_another_protocol_is_refused_at_the_handshake(query, needle, device):
     run = InProcessRun(f"inproc://fake?{query}", duration_s=1)
     result = run.run()
-    assert str(result.failure) == f"handshake: {needle}"
+    # The message names the refusal and both sides' versions (protocol.md §10).
+    assert str(result.failure).startswith(f"handshake: {needle} (")
+    assert device in str(result.failure) and "host 1.0" in str(result.failure)
     assert result.failure.exit_code == 1
     assert result.trace.n == 0 and result.device == {}
     assert result.safe_stop == "nothing to stop: the device was never armed"
@@ -242,11 +245,6 @@ def test_an_arm_refused_for_a_latched_fault_says_so_at_once():
     assert first.core.faults & Fault.WATCHDOG  # never cleared behind the user's back
 
 
-@pytest.mark.xfail(strict=True, reason="drivers/host.py: SAMPLEs of the previous session "
-                   "that arrive before the new session's stream are taken as its sequence "
-                   "reference, so the new session's samples are dropped as out of order "
-                   "until their seq passes the old one; with the default 20 ms watchdog the "
-                   "second `hil run` on a device that stayed powered dies of it")
 def test_a_second_run_on_a_device_that_kept_streaming():
     first = InProcessRun("inproc://fake?mode=free-run", [*WATCHDOG_SLACK, *LOSS_SLACK],
                          duration_s=0.3)
@@ -306,3 +304,20 @@ def test_a_loopback_port_is_not_a_device_and_acknowledges_nothing():
     assert "the port echoes what the host sends (a loopback, not a device)" in err
     report = json.loads(out)
     assert report["safe_stop"] == "commanded 0 V and DISARM; no acknowledgement"
+
+
+def test_a_latched_fault_is_cleared_only_when_asked():
+    from hil.runtime.runner import Runner
+
+    first = InProcessRun("inproc://fake?mode=free-run", [*WATCHDOG_SLACK, *LOSS_SLACK],
+                         duration_s=0.2)
+    assert first.run().failure is None
+    first.core._faults |= Fault.WATCHDOG  # as a watchdog trip of the earlier run leaves it
+    first.transport.closed = False
+    refused = Runner(first.cfg, first.transport, session_id=2).run()
+    assert "latched fault" in str(refused.failure) and refused.trace.n == 0
+    first.transport.closed = False
+    cleared = Runner(first.cfg, first.transport, session_id=3, clear_faults=True).run()
+    assert cleared.failure is None and cleared.trace.n > 0
+    assert any(e[2] == "clear_faults" for e in cleared.events)
+    assert not first.core.faults

@@ -21,6 +21,9 @@ def add_parser(sub) -> None:
     p.add_argument("--port", required=True, help="serial port path or pyserial URL")
     p.add_argument("--baud", type=int, default=921600, help="baud rate (default 921600)")
     p.add_argument("--yes", action="store_true", help="arm without asking")
+    p.add_argument("--clear-faults", action="store_true",
+                   help="clear the device's latched faults (e.g. a watchdog trip of an earlier "
+                   "run) when arming; without it such a device refuses to arm")
     add_report_args(p)
     add_record_args(p)
     p.set_defaults(func=run)

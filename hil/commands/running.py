@@ -74,7 +74,8 @@ def execute(cfg: Config, backend: Backend, args, command: str) -> int:
     previous = signal.signal(signal.SIGTERM, _sigterm)
     try:
         runner = Runner(cfg, backend.transport, progress=progress, on_tick=on_tick,
-                        on_event=on_event, session_id=secrets.randbits(32) or 1)
+                        on_event=on_event, session_id=secrets.randbits(32) or 1,
+                        clear_faults=getattr(args, "clear_faults", False))
         result = runner.run()
     finally:
         signal.signal(signal.SIGTERM, previous)

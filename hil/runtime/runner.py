@@ -112,11 +112,14 @@ class Runner:
         ``progress(k, result)`` about four times a second, for a live line on a terminal.
     session_id : int
         The session's id (random in production; fixed in tests for reproducible bytes).
+    clear_faults : bool
+        ARM with clear_faults: re-arm a device whose watchdog (or another fault) latched in
+        an earlier run. Never automatic: the user asks for it (``hil run --clear-faults``).
     """
 
     def __init__(self, cfg: Config, transport, *, on_tick: Callable | None = None,
                  on_event: Callable | None = None, progress: Callable | None = None,
-                 session_id: int = 1):
+                 session_id: int = 1, clear_faults: bool = False):
         self.cfg = cfg
         self.transport = transport
         self.on_tick = on_tick
@@ -132,6 +135,7 @@ class Runner:
         self.max_lost = rt["max_consecutive_lost_samples"]
         self.max_bad_fraction = rt["max_bad_frame_fraction"]
         self.warn_bad_fraction = rt["warn_bad_frame_fraction"]
+        self.clear_faults = clear_faults
         self.phase = "connect"
         self._last_ref = None
 
@@ -206,7 +210,10 @@ class Runner:
             "delay_ticks": rep.delay_ticks})
         self._lockstep = rep.mode == Mode.LOCKSTEP
         self._set_phase("arm")
-        tr.write(s.arm(clear_faults=False))
+        if self.clear_faults and s.identity is not None and s.identity.faults:
+            self._event("warning", "clear_faults", f"clearing the device's latched faults "
+                        f"0x{s.identity.faults:04x} as asked (--clear-faults)")
+        tr.write(s.arm(clear_faults=self.clear_faults))
         self._exchange_until(lambda: s.state is LinkState.ARMED, "arm", self.handshake_timeout_s)
         if self._lockstep and s.last_sample is not None:
             # A lockstep device ticks on the command answering its last sample.
