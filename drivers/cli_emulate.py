@@ -24,6 +24,10 @@ from hil.errors import UsageError
 __all__ = ["add_parser", "run"]
 
 _INTEGRATOR_TICK_US = 1000
+LOCKSTEP_SPIN_S = 0.002
+"""How long a lockstep pty emulator polls for the next command before it sleeps (s)."""
+DEADLINE_SPIN_US = 300
+"""A free-run pty emulator wakes this long before each tick and polls until it (µs)."""
 
 
 def add_parser(sub) -> None:
@@ -124,7 +128,11 @@ def run(args) -> int:
         mode = "lockstep" if args.lockstep else "free-run"
         print(f"hil {name}: {mode} device, {what}, {tick_us} µs ticks, on {where} "
               "(Ctrl-C to stop)", file=sys.stderr, flush=True)
-        serve(device, link, stop_r)
+        # A lockstep emulator on a pty spins between commands: it answers at once instead of
+        # a wake-up later (a busy core, but lockstep is "as fast as possible" anyway).
+        pty = args.tcp is None
+        serve(device, link, stop_r, spin_s=LOCKSTEP_SPIN_S if args.lockstep and pty else 0.0,
+              deadline_spin_us=DEADLINE_SPIN_US if not args.lockstep and pty else 0)
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)

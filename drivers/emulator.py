@@ -188,8 +188,20 @@ class TcpLink(_Link):
         self.listener.close()
 
 
+def _spin_read(link: _Link, spin_s: float, deadline: int | None,
+               clock: Callable[[], int]) -> bytes:
+    """Poll the link without sleeping for up to ``spin_s`` (or until ``deadline``, µs)."""
+    fd = link.fds()[0]
+    end = time.perf_counter() + spin_s
+    while True:
+        data = link.read(fd)
+        if data or time.perf_counter() >= end or (deadline is not None and clock() >= deadline):
+            return data
+
+
 def serve(device: Endpoint, link: _Link, stop_fd: int,
-          clock: Callable[[], int] = monotonic_us) -> None:
+          clock: Callable[[], int] = monotonic_us, spin_s: float = 0.0,
+          deadline_spin_us: int = 0) -> None:
     """Run ``device`` on ``link`` until ``stop_fd`` becomes readable.
 
     Parameters
@@ -202,15 +214,43 @@ def serve(device: Endpoint, link: _Link, stop_fd: int,
         A file descriptor (a pipe's read end) that becomes readable to stop the loop.
     clock : callable
         Monotonic time in integer µs.
+    spin_s : float
+        Before sleeping in ``select``, poll a single-descriptor link (a pty) without sleeping
+        for up to this long (s). A lockstep emulator answers within microseconds instead of a
+        wake-up later, at the cost of a busy core while the host computes; 0: never spin.
+    deadline_spin_us : int
+        Sleep only until this long before the next tick deadline (µs), then poll without
+        sleeping until it: a free-run emulator then ticks on time instead of one wake-up of a
+        possibly halted virtual CPU later (hundreds of µs on a VM); 0: sleep to the deadline.
     """
     from hil.runtime.rt import set_timer_slack_ns
 
     set_timer_slack_ns(1)  # wake at the tick deadline, not up to 50 µs after it
     link.write(device.boot(clock()))
+    spin = spin_s > 0 and len(link.fds()) == 1
     while True:
         deadline = device.next_deadline_us()
+        if spin:
+            data = _spin_read(link, spin_s, deadline, clock)
+            if data:
+                out = device.receive(data, clock())
+                if out:
+                    link.write(out)
+                device.settle()
+                if select.select([stop_fd], [], [], 0)[0]:
+                    return
+                continue
         now = clock()
-        timeout = None if deadline is None else max(0.0, (deadline - now) / 1e6)
+        if deadline_spin_us and deadline is not None and len(link.fds()) == 1 \
+                and deadline - now <= deadline_spin_us:
+            data = _spin_read(link, (deadline - now) / 1e6, deadline, clock)
+            out = device.receive(data, clock()) if data else device.poll(clock())
+            if out:
+                link.write(out)
+            device.settle()
+            continue
+        timeout = None if deadline is None else max(
+            0.0, (deadline - now - deadline_spin_us) / 1e6)
         readable, _, _ = select.select([stop_fd, *link.fds()], [], [], timeout)
         now = clock()
         for fd in readable:

@@ -103,8 +103,8 @@ class InProcessRun:
         self.tick_times: list[float] = []
         read = self.transport.read
 
-        def tapped_read(timeout_s: float) -> bytes:
-            data = read(timeout_s)
+        def tapped_read(timeout_s: float, wake_s: float | None = None) -> bytes:
+            data = read(timeout_s, wake_s)
             self.received += self._deframer.feed(data)
             return data
 

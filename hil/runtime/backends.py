@@ -29,6 +29,8 @@ from hil.runtime.transport import DeviceTransport, LinkLost, SerialTransport
 __all__ = ["Backend", "open_backend", "EMULATOR_START_TIMEOUT_S"]
 
 EMULATOR_START_TIMEOUT_S = 15.0
+LOCKSTEP_SPIN_S = 0.002
+"""How long the host polls a lockstep emulator's pty before it sleeps (s)."""
 
 
 @dataclass
@@ -109,7 +111,7 @@ def open_backend(url: str, cfg: Config) -> Backend:
         lockstep = _mode(query, url)
         child, path = spawn_emulator(cfg, lockstep)
         try:
-            transport = SerialTransport(path)
+            transport = SerialTransport(path, spin_s=LOCKSTEP_SPIN_S if lockstep else 0.0)
         except LinkLost:
             _stop_child(child)
             raise

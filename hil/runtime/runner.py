@@ -41,6 +41,9 @@ from hil.simulate import SafetyLimits
 
 __all__ = ["Runner", "RunResult", "Interrupted"]
 
+WAKE_MARGIN_S = 0.0003
+"""A free-run host sleeps until this long before the next sample is due, then polls (s)."""
+
 # Plain ints: an IntFlag operation costs a microsecond in the per-tick path.
 _ARMED, _FAULT, _STALE = int(Status.ARMED), int(Status.FAULT), int(Status.STALE)
 _SENSOR_RANGE = int(Status.SENSOR_RANGE)
@@ -312,8 +315,10 @@ class Runner:
         frames_mark = errors_mark = 0
         last_rx = time.monotonic()
         lockstep = self._lockstep
+        period_ns = round(Ts * 1e9)
+        wake = None  # free-run: when the next sample is due, less a margin (s from now)
         while True:
-            data = tr.read(timeout)
+            data = tr.read(timeout, wake)
             t_rx = clock()
             if not data:
                 if time.monotonic() - last_rx > timeout:
@@ -375,6 +380,9 @@ class Runner:
                 if min_offset is None or offset < min_offset:
                     min_offset = offset
                 late_ns = offset - min_offset
+                # The next sample leaves the device one period after this one.
+                wake = (sample.t_us * 1000 + period_ns + min_offset - clock()) / 1e9 \
+                    - WAKE_MARGIN_S
             si, ref, ureq = pipe.si, pipe.ref, pipe.ctl_state.u_requested
             rows[k] = (k * Ts, ref[0], ref[1], si[0], si[1], ureq[0], ureq[1],
                        mv_to_volts(mv[0]), mv_to_volts(mv[1]))
