@@ -18,7 +18,7 @@ from drivers.codec import (
     encode_frame,
     encode_sample,
 )
-from drivers.host import HostSession
+from drivers.host import HostSession, LinkState
 
 RANGES = {"u8": (0, 2**8 - 1), "u16": (0, 2**16 - 1), "u32": (0, 2**32 - 1),
           "u64": (0, 2**64 - 1), "i16": (-(2**15), 2**15 - 1), "i32": (-(2**31), 2**31 - 1)}
@@ -70,6 +70,7 @@ def test_a_dropped_byte_costs_at_most_the_frames_it_touches(msgs, where):
 @given(st.integers(0, 0xFFFF), st.integers(1, 300))
 def test_sample_seq_wraps_without_a_gap(start, n):
     host = HostSession(1)
+    host.state = LinkState.READY  # a configured session: its stream is being received
     stream = b"".join(encode_sample((start + k) & 0xFFFF, 1000 * k, 0, 0, 0, 0, 0, 0, 0, 0)
                       for k in range(n))
     got = host.feed(stream)
