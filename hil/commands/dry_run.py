@@ -8,6 +8,8 @@ from hil.runtime.backends import open_backend
 
 FAST_WATCHDOG_MS = 1000.0
 """Device watchdog of ``--fast`` runs (ms) unless ``--set runtime.watchdog_ms=`` says otherwise."""
+DRY_RUN_WATCHDOG_MS = 100.0
+"""Device watchdog of real-time dry runs (ms) unless set; ``hil run`` keeps the config's."""
 
 
 def add_parser(sub) -> None:
@@ -22,7 +24,8 @@ def add_parser(sub) -> None:
     add_config_args(p, optional=True)
     p.add_argument("--fast", action="store_true",
                    help="lockstep: the emulator waits for each command; as fast as possible "
-                   f"(the device watchdog becomes {FAST_WATCHDOG_MS:g} ms of wall-clock silence)")
+                   f"(the device watchdog becomes {FAST_WATCHDOG_MS:g} ms of wall-clock "
+                   f"silence; {DRY_RUN_WATCHDOG_MS:g} ms in real time, 20 ms on the rig)")
     p.add_argument("--backend", metavar="URL", default=None,
                    help="another backend instead of the spawned emulator, e.g. "
                    "inproc://emulator?mode=lockstep or inproc://fake?drop=0.01")
@@ -32,10 +35,12 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    if args.fast and not any(o.startswith("runtime.watchdog_ms=") for o in args.overrides):
-        # Lockstep time is virtual but the device watchdog is wall-clock silence: on a
-        # loaded machine a 20 ms scheduling hiccup would trip it in a run that drives no motor.
-        args.overrides = [*args.overrides, f"runtime.watchdog_ms={FAST_WATCHDOG_MS}"]
+    if not any(o.startswith("runtime.watchdog_ms=") for o in args.overrides):
+        # The emulator drives no motor, and on a shared VM a process can be descheduled for
+        # 20 ms and more (measured: a 22 ms gap between two samples): the rig's 20 ms
+        # watchdog would end a rehearsal at random. Lockstep time is virtual on top of that.
+        ms = FAST_WATCHDOG_MS if args.fast else DRY_RUN_WATCHDOG_MS
+        args.overrides = [*args.overrides, f"runtime.watchdog_ms={ms}"]
     cfg = load_from_args(args)
     url = args.backend or f"emulator://?mode={'lockstep' if args.fast else 'free-run'}"
     return execute(cfg, open_backend(url, cfg), args, "dry-run")
