@@ -354,8 +354,8 @@ class Runner:
             missed = (k - last_k - 1) if last_k >= 0 else 0
             if missed:
                 res.missed_ticks += missed
-                if k - last_k - 1 > self.max_lost:
-                    raise RunError(f"{k - last_k - 1} consecutive samples lost (limit "
+                if missed > self.max_lost:
+                    raise RunError(f"{missed} consecutive samples lost (limit "
                                    f"runtime.max_consecutive_lost_samples = {self.max_lost})")
             if k >= ticks:
                 return
@@ -389,7 +389,7 @@ class Runner:
             late_arr[k] = late_ns / 1000.0
             comp_arr[k] = (t_done - t_rx) / 1000.0
             tr_arr.n = k + 1
-            if last_k >= 0 and k - last_k > 1:  # fill the skipped rows: hold the last values
+            if missed:  # fill the skipped rows: hold the last values
                 rows[last_k + 1:k] = rows[last_k]
                 rows[last_k + 1:k, 0] = np.arange(last_k + 1, k) * Ts
             last_k = k
