@@ -1,7 +1,8 @@
 """Wire-protocol benchmarks: the codec's per-tick cost, and round trips through a pty.
 
 - ``codec_pair_us``: encode + decode (through the deframer, as on the link) of one SAMPLE and
-  one COMMAND, in µs per pair: ``{"median", "p99"}`` over batches. Target: median <= 10 µs.
+  one COMMAND, in µs per pair: ``{"median", "p99", "cobs_c"}`` over batches (``cobs_c``: the
+  COBS C extension was used). Target: median <= 10 µs.
 - ``pty_roundtrips_per_s``: a lockstep ``hil emulate --plant integrator`` in a child process,
   its pty opened with pyserial and driven by ``drivers.host.HostSession``; SAMPLE -> COMMAND
   -> next SAMPLE round trips per second, the median over windows. Target: >= 5000. The loop
@@ -22,7 +23,7 @@ from pathlib import Path
 
 import serial
 
-from drivers.codec import Deframer, encode_command, encode_sample
+from drivers.codec import ACCELERATED, Deframer, encode_command, encode_sample
 from drivers.host import HostSession, LinkState
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -41,7 +42,8 @@ def codec_pair_us(batches: int = 300, pairs: int = 200) -> dict:
         per_pair.append((time.perf_counter() - t0) / pairs * 1e6)
     assert device_rx.counters.frames == host_rx.counters.frames == batches * pairs
     q = statistics.quantiles(per_pair, n=100)
-    return {"median": round(statistics.median(per_pair), 3), "p99": round(q[98], 3)}
+    return {"median": round(statistics.median(per_pair), 3), "p99": round(q[98], 3),
+            "cobs_c": ACCELERATED}
 
 
 def _read_until(port: serial.Serial, host: HostSession, done, timeout_s: float = 10.0) -> None:

@@ -19,6 +19,13 @@ from dataclasses import dataclass
 from enum import IntEnum, IntFlag
 from typing import NamedTuple
 
+try:  # COBS in C when the cobs package built its extension; pure Python otherwise
+    from cobs.cobs import DecodeError as _cobs_c_error
+    from cobs.cobs import _cobs_ext as _cobs_c
+except ImportError:  # pragma: no cover - depends on how cobs was installed
+    _cobs_c = None
+    _cobs_c_error = ValueError
+
 __all__ = [
     "PROTOCOL_MAJOR",
     "PROTOCOL_MINOR",
@@ -66,6 +73,7 @@ __all__ = [
     "ErrorCounters",
     "seq_newer",
     "seq_diff",
+    "ACCELERATED",
 ]
 
 PROTOCOL_MAJOR = 1
@@ -466,8 +474,8 @@ def cobs_decode(data: bytes) -> bytes | None:
     -------
     bytes or None
         The decoded bytes, or ``None`` if ``data`` is empty, contains a zero byte, or a code
-        byte points past its end. Never raises. (:func:`decode_frame` has its own copy of this
-        loop, specialised to frames.)
+        byte points past its end. Never raises. (:func:`decode_frame` uses the C extension, or a
+        copy of this loop specialised to frames.)
     """
     n = len(data)
     if n == 0 or 0 in data:
@@ -491,9 +499,13 @@ def cobs_decode(data: bytes) -> bytes | None:
 _crc32 = zlib.crc32
 _CRC_RESIDUE = 0x2144DF1C  # crc32(frame) of any frame that ends in its own correct CRC
 
+ACCELERATED = _cobs_c is not None
+"""True when frames are stuffed and unstuffed by the ``cobs`` package's C extension (the
+pure-Python fallback gives the same bytes, about 3 µs slower per frame)."""
 
-def _wire(body: bytes) -> bytes:
-    """COBS(body + CRC) + delimiter, for bodies shorter than 250 bytes (every message)."""
+
+def _wire_py(body: bytes) -> bytes:
+    """COBS(body + CRC) + delimiter in pure Python, for bodies shorter than 250 bytes."""
     out = bytearray()
     code = out.append
     for piece in (body + _CRC.pack(_crc32(body))).split(b"\0"):
@@ -501,6 +513,43 @@ def _wire(body: bytes) -> bytes:
         out += piece
     code(0)
     return bytes(out)
+
+
+def _wire_c(body: bytes) -> bytes:
+    """COBS(body + CRC) + delimiter through the ``cobs`` package's C extension."""
+    return _cobs_c.encode(body + _CRC.pack(_crc32(body))) + b"\0"
+
+
+def _unstuff_py(encoded: bytes) -> bytes:
+    """COBS-decode a frame (at most :data:`MAX_ENCODED` bytes, no zero byte) in pure Python.
+
+    Every code byte becomes the zero it stands for, then the first is dropped. A 0xFF code
+    (no implied zero) would jump 255 bytes, past the end of any frame, so it is refused with
+    every other chain that does not end exactly at the end. Raises :class:`ValueError`.
+    """
+    if 0 in encoded:
+        raise ValueError("zero byte in a COBS frame")
+    frame = bytearray(encoded)
+    n = len(frame)
+    i = 0
+    while i < n:
+        code = frame[i]
+        frame[i] = 0
+        i += code
+    if i != n:
+        raise ValueError("COBS code points past the end of the frame")
+    del frame[0]
+    return frame
+
+
+if _cobs_c is not None:
+    _wire = _wire_c
+    _unstuff = _cobs_c.decode
+    _COBS_ERRORS: tuple[type[Exception], ...] = (_cobs_c_error, ValueError)
+else:  # pragma: no cover - the cobs package was installed without its C extension
+    _wire = _wire_py
+    _unstuff = _unstuff_py
+    _COBS_ERRORS = (ValueError,)
 
 
 def encode_frame(type_id: int, seq: int, payload: bytes) -> bytes:
@@ -578,21 +627,14 @@ def decode_frame(encoded: bytes, accept: frozenset[int] | None = None) -> Messag
     n = len(encoded)
     if n > MAX_ENCODED:
         return DecodeError.OVERFLOW
-    if n == 0 or 0 in encoded:
+    if n == 0:
         return DecodeError.COBS
-    # COBS decoding, specialised to frames: every code byte becomes the zero it stands for,
-    # then the first is dropped. A 0xFF code (no implied zero) would jump 255 bytes, past
-    # the end of any frame, so the length check below refuses it.
-    frame = bytearray(encoded)
-    i = 0
-    while i < n:
-        code = frame[i]
-        frame[i] = 0
-        i += code
-    if i != n:
+    try:
+        frame = _unstuff(encoded)
+    except _COBS_ERRORS:
         return DecodeError.COBS
-    del frame[0]
-    if n <= _MIN_FRAME:
+    m = len(frame)
+    if m < _MIN_FRAME:
         return DecodeError.LENGTH
     if _crc32(frame) != _CRC_RESIDUE:
         return DecodeError.CRC
@@ -600,7 +642,7 @@ def decode_frame(encoded: bytes, accept: frozenset[int] | None = None) -> Messag
     if decoder is None or (accept is not None and frame[0] not in accept):
         return DecodeError.UNKNOWN
     cls, unpacker, min_len = decoder
-    if n <= min_len:
+    if m < min_len:
         return DecodeError.LENGTH
     return _tuple_new(cls, unpacker.unpack_from(frame, 1))  # type: ignore[no-any-return]
 
@@ -650,6 +692,31 @@ class Deframer:
 
     def feed(self, data: bytes) -> list[Message]:
         """Consume ``data``; return the messages completed by it, in order."""
+        # The common case on a link: exactly one whole frame and its delimiter, nothing held.
+        if data.find(0) == len(data) - 1 and len(data) > 1 and not self._buf \
+                and not self._discarding:
+            msg = decode_frame(data[:-1], self.accept)
+            if type(msg) is DecodeError:
+                self._count(msg)  # type: ignore[arg-type]
+                return []
+            self.counters.frames += 1
+            return [msg]  # type: ignore[list-item]
+        return self._feed(data)
+
+    def _count(self, error: DecodeError) -> None:
+        c = self.counters
+        if error is DecodeError.COBS:
+            c.cobs += 1
+        elif error is DecodeError.CRC:
+            c.crc += 1
+        elif error is DecodeError.LENGTH:
+            c.length += 1
+        elif error is DecodeError.UNKNOWN:
+            c.unknown += 1
+        else:
+            c.overflow += 1
+
+    def _feed(self, data: bytes) -> list[Message]:
         if 0 not in data:
             if self._discarding:
                 return []
@@ -671,16 +738,7 @@ class Deframer:
                 continue
             msg = decode_frame(part, accept)
             if type(msg) is DecodeError:
-                if msg is DecodeError.COBS:
-                    c.cobs += 1
-                elif msg is DecodeError.CRC:
-                    c.crc += 1
-                elif msg is DecodeError.LENGTH:
-                    c.length += 1
-                elif msg is DecodeError.UNKNOWN:
-                    c.unknown += 1
-                else:
-                    c.overflow += 1
+                self._count(msg)  # type: ignore[arg-type]
             else:
                 c.frames += 1
                 out.append(msg)  # type: ignore[arg-type]

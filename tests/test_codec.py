@@ -252,3 +252,61 @@ def test_seq_half_way_and_equal_are_not_newer(a):
     assert not seq_newer(a, a)
     assert not seq_newer((a + 0x8000) & 0xFFFF, a) and not seq_newer(a, (a + 0x8000) & 0xFFFF)
     assert seq_newer(0, 0xFFFF) and seq_diff(0, 0xFFFF) == 1
+
+
+# --- the C and pure-Python COBS paths -------------------------------------------------------
+# The codec stuffs frames with the ``cobs`` package's C extension when it is built, and falls
+# back to its own loop otherwise; both must put the same bytes on the wire and refuse the same
+# frames.
+
+needs_c = pytest.mark.skipif(not codec.ACCELERATED, reason="cobs C extension not built")
+
+
+@needs_c
+@given(st.binary(max_size=codec.MAX_FRAME - 4))
+def test_c_and_python_framing_write_the_same_bytes(body):
+    assert codec._wire_c(body) == codec._wire_py(body)
+    assert codec._wire_py(body) == cobs_reference(body + struct.pack("<I", zlib.crc32(body))) \
+        + b"\0"
+
+
+def _unstuff_or_none(unstuff, data):
+    try:
+        return bytes(unstuff(data))
+    except codec._COBS_ERRORS:
+        return None
+
+
+@needs_c
+@given(st.one_of(
+    st.binary(min_size=1, max_size=codec.MAX_ENCODED),
+    st.binary(max_size=codec.MAX_FRAME).map(cobs_encode),
+    st.tuples(st.binary(max_size=codec.MAX_FRAME).map(cobs_encode),
+              st.integers(0, 200), st.integers(0, 255))
+      .map(lambda t: t[0][:t[1] % len(t[0])] + bytes((t[2],)) + t[0][t[1] % len(t[0]) + 1:]),
+))
+def test_c_and_python_unstuffing_agree_on_any_input(data):
+    assert _unstuff_or_none(codec._unstuff_py, data) == _unstuff_or_none(codec._unstuff, data)
+    assert _unstuff_or_none(codec._unstuff_py, data) == cobs_decode(data)
+
+
+@pytest.fixture
+def pure_python_codec(monkeypatch):
+    monkeypatch.setattr(codec, "_wire", codec._wire_py)
+    monkeypatch.setattr(codec, "_unstuff", codec._unstuff_py)
+    monkeypatch.setattr(codec, "_COBS_ERRORS", (ValueError,))
+
+
+@pytest.mark.usefixtures("pure_python_codec")
+def test_pure_python_fallback_passes_the_golden_vectors():
+    for vector in VECTORS["messages"]:
+        msg = message(vector)
+        assert encode(msg).hex() == vector["wire"], vector["id"]
+        assert typed(Deframer().feed(bytes.fromhex(vector["wire"]))) == typed([msg])
+    good = next(v for v in VECTORS["messages"] if v["id"] == "V8")
+    for vector in VECTORS["bad_frames"]:
+        deframer = Deframer()
+        got = deframer.feed(bytes.fromhex(vector["wire"]) + bytes.fromhex(good["wire"]))
+        assert typed(got) == typed([message(good)]), vector["id"]
+        assert getattr(deframer.counters, vector["error"]) == 1, vector["id"]
+        assert deframer.counters.errors == 1, vector["id"]
