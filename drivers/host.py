@@ -35,7 +35,6 @@ from drivers.codec import (
     Status,
     encode,
     encode_command,
-    seq_diff,
 )
 
 __all__ = ["LinkState", "HostSession"]
@@ -69,6 +68,8 @@ _LIVE = frozenset({LinkState.OPEN, LinkState.CONFIGURING, LinkState.READY, LinkS
 _BEFORE_STREAM = frozenset({LinkState.CLOSED, LinkState.HELLO_SENT, LinkState.OPEN,
                             LinkState.CONFIGURING})
 """States in which a SAMPLE belongs to an earlier session (streaming starts at CONFIGURE)."""
+_ARMED = LinkState.ARMED
+_FAULT_BIT = int(Status.FAULT)  # a plain int: an IntFlag operator costs a Python call
 
 
 class HostSession:
@@ -179,8 +180,11 @@ class HostSession:
         SAMPLEs not newer than the previous one (duplicates, reordering) are left out and
         counted in ``samples_out_of_order``; everything else is returned.
         """
+        msgs = self._deframer.feed(data)
+        if len(msgs) == 1 and type(msgs[0]) is Sample:  # the per-tick case
+            return msgs if self._on_sample(msgs[0]) else []
         out: list[Message] = []
-        for msg in self._deframer.feed(data):
+        for msg in msgs:
             if type(msg) is Sample:
                 if self._on_sample(msg):
                     out.append(msg)
@@ -198,23 +202,25 @@ class HostSession:
         self.reason = reason
 
     def _on_sample(self, msg: Sample) -> bool:
-        if self.state in _BEFORE_STREAM:
+        state = self.state
+        if state is not _ARMED and state in _BEFORE_STREAM:
             # A device that stayed powered streams the previous session's samples until our
             # HELLO arrives; they are not this session's and must not become its reference.
             return False
         last = self.last_sample
         if last is not None:
-            gap = seq_diff(msg.seq, last.seq)
-            if gap <= 0:  # a duplicate, or overtaken by a later one
+            gap = (msg.seq - last.seq) & 0xFFFF  # seq_diff, inlined
+            if gap == 0 or gap >= 0x8000:  # a duplicate, or overtaken by a later one
                 self.samples_out_of_order += 1
                 return False
             if msg.t_us < last.t_us:
                 self._lose(f"device clock went back ({last.t_us} -> {msg.t_us} µs): it reset")
                 self.last_sample = msg
                 return True
-            self.samples_lost += gap - 1
+            if gap > 1:
+                self.samples_lost += gap - 1
         self.last_sample = msg
-        if msg.status & Status.FAULT and self.state in (LinkState.ARMED, LinkState.ARMING):
+        if msg.status & _FAULT_BIT and state in (LinkState.ARMED, LinkState.ARMING):
             self.state = LinkState.FAULTED
             self.reason = "device latched a fault"
         return True

@@ -15,19 +15,22 @@ __all__ = ["main"]
 
 # Each module exposes ``add_parser(subparsers)`` (which sets ``func`` on its parser) and a
 # ``run(args) -> int``. Adding a command is adding a line here.
-COMMAND_MODULES = [
-    "hil.commands.simulate",
-    "hil.commands.check",
-    "drivers.cli_emulate",
-    "hil.commands.dry_run",
-    "hil.commands.run",
-    "hil.commands.replay",
-    "hil.commands.report",
-    "hil.commands.recover",
-]
+COMMAND_MODULES = {
+    "hil.commands.simulate": ("simulate",),
+    "hil.commands.check": ("check",),
+    "drivers.cli_emulate": ("emulate", "fake-device"),
+    "hil.commands.dry_run": ("dry-run",),
+    "hil.commands.run": ("run",),
+    "hil.commands.replay": ("replay",),
+    "hil.commands.report": ("report",),
+    "hil.commands.recover": ("recover",),
+}
+"""Command modules and the sub-commands each adds (a test checks the names)."""
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The parser of every command, or with ``only`` of that one command: importing every
+    command module costs about 0.2 s of start-up, a sixth of a fast dry run."""
     parser = argparse.ArgumentParser(
         prog="hil",
         description="Hardware-in-the-loop runner for the twin rotor MIMO system (TRMS).",
@@ -35,13 +38,21 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"trms-hil {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for name in COMMAND_MODULES:
-        importlib.import_module(name).add_parser(sub)
+    for name, commands in COMMAND_MODULES.items():
+        if only is None or only in commands:
+            importlib.import_module(name).add_parser(sub)
     return parser
 
 
+def _command_of(argv: Sequence[str]) -> str | None:
+    """The sub-command named by ``argv``, if it is a known one and comes first."""
+    known = {c for commands in COMMAND_MODULES.values() for c in commands}
+    return argv[0] if argv and argv[0] in known else None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(_command_of(argv))
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)

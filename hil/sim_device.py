@@ -47,6 +47,7 @@ class TrmsPlantPort:
         self.x = self.x0
         self.tick = 0
         self.sensors.reset()
+        self._reading: tuple[int, int, int, int] | None = None
 
     def start(self) -> None:
         """ARM: the scenario starts (the emulated beam is released at its initial state, time
@@ -55,10 +56,20 @@ class TrmsPlantPort:
 
     def read(self) -> tuple[int, int, int, int]:
         """``(enc_yaw, enc_pitch, tacho_tail, tacho_main)`` counts now."""
-        return self.sensors.read(self.x)
+        reading = self._reading
+        if reading is None:
+            return self.sensors.read(self.x)
+        self._reading = None
+        return reading
 
     def advance(self, u_tail_v: float, u_main_v: float) -> None:
-        """Integrate one tick with the input held (V)."""
+        """Integrate one tick with the input held (V), and take the sensor reading at its end.
+
+        Reading here rather than in the next :meth:`read` draws the same noise in the same
+        order (a device reads once per tick, between advances), and keeps the sensor model
+        off the host's round trip: an emulator advances after its SAMPLE has gone out.
+        """
         self.x = rk4_step(self.x, u_tail_v, u_main_v, self.Ts, self._rhs,
                           self.schedule.active(self.tick * self.Ts), self.substeps)
         self.tick += 1
+        self._reading = self.sensors.read(self.x)

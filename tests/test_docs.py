@@ -43,7 +43,17 @@ def test_every_command_the_readme_names_exists():
     parser = build_parser()
     sub = next(a for a in parser._actions if a.dest == "command")
     assert named <= set(sub.choices), named - set(sub.choices)
-    assert len(COMMAND_MODULES) == len(set(COMMAND_MODULES))
+
+
+def test_each_command_module_adds_exactly_the_commands_it_is_listed_with():
+    # The command line imports only the module of the command it runs (start-up time), so
+    # the table must name every sub-command a module adds.
+    for module, commands in COMMAND_MODULES.items():
+        for command in commands:
+            sub = next(a for a in build_parser(command)._actions if a.dest == "command")
+            assert set(sub.choices) == set(commands), module
+    every = next(a for a in build_parser()._actions if a.dest == "command")
+    assert set(every.choices) == {c for cs in COMMAND_MODULES.values() for c in cs}
 
 
 def test_docs_link_to_files_that_exist():

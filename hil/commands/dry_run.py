@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from hil.commands.common import add_config_args, add_record_args, add_report_args, load_from_args
 from hil.commands.running import execute
-from hil.runtime.backends import open_backend
+from hil.runtime.backends import begin_backend
 
 FAST_WATCHDOG_MS = 1000.0
 """Device watchdog of ``--fast`` runs (ms) unless ``--set runtime.watchdog_ms=`` says otherwise."""
@@ -43,4 +43,4 @@ def run(args) -> int:
         args.overrides = [*args.overrides, f"runtime.watchdog_ms={ms}"]
     cfg = load_from_args(args)
     url = args.backend or f"emulator://?mode={'lockstep' if args.fast else 'free-run'}"
-    return execute(cfg, open_backend(url, cfg), args, "dry-run")
+    return execute(cfg, url, begin_backend(url, cfg), args, "dry-run")

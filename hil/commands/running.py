@@ -6,7 +6,9 @@ import math
 import secrets
 import signal
 import sys
+import threading
 import time
+from collections.abc import Callable
 
 from hil.commands.common import print_report, windows_from_args
 from hil.config import Config
@@ -48,20 +50,67 @@ def _sigterm(signum, frame):
     raise KeyboardInterrupt("SIGTERM")
 
 
-def execute(cfg: Config, backend: Backend, args, command: str) -> int:
-    """Run ``cfg`` on ``backend``, record it, print the report, return the exit code."""
+class _Opening:
+    """A backend being opened in a thread, while this one opens the recording.
+
+    An emulator child takes about 0.4 s to serve (its interpreter starts and imports), the
+    recording's writer process about 0.2 s; side by side, a fast dry run starts that much
+    sooner. Waiting for the child is a ``select``, so the two hardly share the GIL.
+    ``open_backend`` is what :func:`hil.runtime.backends.begin_backend` returns.
+    """
+
+    def __init__(self, open_backend: Callable[[], Backend]):
+        self._open = open_backend
+        self._backend: Backend | None = None
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, name="open-backend", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        try:
+            self._backend = self._open()
+        except BaseException as exc:  # handed to the main thread by result()
+            self._error = exc
+
+    def result(self) -> Backend:
+        """The open backend; raises what opening it raised."""
+        self._thread.join()
+        if self._error is not None:
+            raise self._error
+        assert self._backend is not None
+        return self._backend
+
+    def close(self) -> None:
+        """Close the backend once it is open (for a run that ends before it starts)."""
+        self._thread.join()
+        if self._backend is not None:
+            self._backend.close()
+
+
+def execute(cfg: Config, url: str, open_backend: Callable[[], Backend], args,
+            command: str) -> int:
+    """Run ``cfg`` on the backend ``open_backend()`` opens (named ``url``), record it, print
+    the report, return the exit code."""
     windows = windows_from_args(args)
     if cfg["sensors.ideal"]:
-        backend.close()
         raise UsageError("sensors.ideal: true needs the true plant state, which only hil "
                          "simulate has; a device reports encoder and tacho counts")
     progress = _Progress(cfg, sys.stderr) if sys.stderr.isatty() and not args.json else None
+    opening = _Opening(open_backend)
     rec = path = None
     try:
         if not args.no_record:
-            rec, path = open_run_recording(cfg, command, backend.url, args.output)
+            rec, path = open_run_recording(cfg, command, url, args.output)
     except BaseException:
-        backend.close()
+        opening.close()
+        raise
+    try:
+        backend = opening.result()
+    except BaseException:
+        opening.close()  # after a Ctrl-C here: once the backend is open, close it
+        if rec is not None:  # no run took place: leave no empty recording behind
+            rec.close()
+            path.unlink(missing_ok=True)
         raise
     on_tick = on_event = None
     if rec is not None:

@@ -19,6 +19,7 @@ import os
 import selectors
 import subprocess
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from urllib.parse import parse_qsl, urlsplit
 
@@ -26,7 +27,7 @@ from hil.config import Config
 from hil.errors import UsageError
 from hil.runtime.transport import DeviceTransport, LinkLost, SerialTransport
 
-__all__ = ["Backend", "open_backend", "EMULATOR_START_TIMEOUT_S"]
+__all__ = ["Backend", "open_backend", "begin_backend", "EMULATOR_START_TIMEOUT_S"]
 
 EMULATOR_START_TIMEOUT_S = 15.0
 LOCKSTEP_SPIN_S = 0.002
@@ -67,8 +68,12 @@ def _mode(query: dict, url: str) -> bool:
     return mode == "lockstep"
 
 
-def spawn_emulator(cfg: Config, lockstep: bool) -> tuple[subprocess.Popen, str]:
-    """Start ``hil emulate --pty`` on the same config; returns the child and its pty path."""
+def start_emulator(cfg: Config, lockstep: bool) -> subprocess.Popen:
+    """Start ``hil emulate --pty`` on the same config; :func:`emulator_path` waits for it.
+
+    Call this from the main thread: the child's exit-with-parent signal fires when the thread
+    that started it ends (``PR_SET_PDEATHSIG``), not only when this process does.
+    """
     cmd = [sys.executable, "-m", "hil", "emulate", "--pty",
            "--lockstep" if lockstep else "--free-run", "--exit-with-parent", str(os.getpid())]
     if cfg.source is not None:
@@ -77,8 +82,12 @@ def spawn_emulator(cfg: Config, lockstep: bool) -> tuple[subprocess.Popen, str]:
         cmd += ["--set", o]
     # Its own process group: a Ctrl-C at the terminal (SIGINT to the foreground group) must
     # reach only the host, which then stops the run safely through the emulator and closes it.
-    child = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                             stdin=subprocess.DEVNULL, text=True, process_group=0)
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            stdin=subprocess.DEVNULL, text=True, process_group=0)
+
+
+def emulator_path(child: subprocess.Popen) -> str:
+    """The pty path the emulator prints once it serves (any thread may wait for it)."""
     sel = selectors.DefaultSelector()
     sel.register(child.stdout, selectors.EVENT_READ)
     ready = sel.select(EMULATOR_START_TIMEOUT_S)
@@ -89,7 +98,32 @@ def spawn_emulator(cfg: Config, lockstep: bool) -> tuple[subprocess.Popen, str]:
         err = child.stderr.read().strip().splitlines()
         raise LinkLost("the emulator did not start: " + (err[-1] if err else "no output within "
                        f"{EMULATOR_START_TIMEOUT_S:g} s"))
-    return child, line
+    return line
+
+
+def _emulator_backend(url: str, child: subprocess.Popen, lockstep: bool) -> Backend:
+    path = emulator_path(child)
+    try:
+        transport = SerialTransport(path, spin_s=LOCKSTEP_SPIN_S if lockstep else 0.0)
+    except LinkLost:
+        _stop_child(child)
+        raise
+    return Backend(url, transport, child, {"emulator_pid": child.pid, "pty": path})
+
+
+def begin_backend(url: str, cfg: Config) -> Callable[[], Backend]:
+    """Start opening the backend named by ``url``; the returned function finishes it.
+
+    What must happen in the calling thread (starting an emulator child) happens now; the rest
+    (waiting for the child, opening its port) in the function, which another thread may run
+    while this one does other start-up work. Raises ``UsageError`` for a bad string now.
+    """
+    parts = urlsplit(url)
+    if parts.scheme == "emulator":
+        lockstep = _mode(dict(parse_qsl(parts.query)), url)
+        child = start_emulator(cfg, lockstep)
+        return lambda: _emulator_backend(url, child, lockstep)
+    return lambda: open_backend(url, cfg)
 
 
 def open_backend(url: str, cfg: Config) -> Backend:
@@ -109,13 +143,7 @@ def open_backend(url: str, cfg: Config) -> Backend:
         return Backend(url, SerialTransport(url))
     if parts.scheme == "emulator":
         lockstep = _mode(query, url)
-        child, path = spawn_emulator(cfg, lockstep)
-        try:
-            transport = SerialTransport(path, spin_s=LOCKSTEP_SPIN_S if lockstep else 0.0)
-        except LinkLost:
-            _stop_child(child)
-            raise
-        return Backend(url, transport, child, {"emulator_pid": child.pid, "pty": path})
+        return _emulator_backend(url, start_emulator(cfg, lockstep), lockstep)
     if parts.scheme == "inproc":
         from drivers.device import DeviceCore
         from hil.sim_device import TrmsPlantPort
