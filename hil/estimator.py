@@ -17,7 +17,8 @@ measured). Design, chosen by measurement (docs/controller.md):
   make the estimate drift away.
 
 Pure: ``update`` takes the measurements and returns the estimate; all that changes is in the
-``EstimatorState`` record.
+``EstimatorState`` record. ``predict`` may run the model part of the next ``update`` early
+(a loop does it after sending its command); the result is the same.
 """
 
 from __future__ import annotations
@@ -57,9 +58,13 @@ class EstimatorState:
     d: list[float] = field(default_factory=lambda: [0.0, 0.0])
     u_prev: list[float] = field(default_factory=lambda: [0.0, 0.0])
     started: bool = False
+    predicted: tuple[float, ...] | None = None
+    """One tick ahead of ``x`` with ``u_prev`` (``TrmsEstimator.predict``), until the next
+    sample folds it in: ``(yaw, pitch, yaw_rate, pitch_rate, u_tail, u_main)``."""
 
     def copy(self) -> EstimatorState:
-        return EstimatorState(list(self.x), list(self.d), list(self.u_prev), self.started)
+        return EstimatorState(list(self.x), list(self.d), list(self.u_prev), self.started,
+                              self.predicted)
 
 
 class TrmsEstimator:
@@ -96,6 +101,27 @@ class TrmsEstimator:
     def initial_state(self) -> EstimatorState:
         return EstimatorState()
 
+    def predict(self, st: EstimatorState) -> None:
+        """Predict the state at the next sample, ahead of it.
+
+        The prediction needs only this estimate and the input in effect, so a loop can run it
+        after its command has gone out, off the round trip; :meth:`update` then only corrects.
+        Optional: ``update`` predicts itself when this was not called, with the same
+        arithmetic, so the estimates are the same either way.
+        """
+        if st.started and st.predicted is None:
+            st.predicted = self._predict(st.x, st.d, st.u_prev)
+
+    def _predict(self, x: list[float], d: list[float], u) -> tuple[float, ...]:
+        a_h, a_v = self.accel(x, u)
+        Ts = self.Ts
+        ar_t, ar_m = self._ar
+        tot_h, tot_v = a_h + d[0], a_v + d[1]
+        return (x[0] + Ts * x[2] + 0.5 * Ts * Ts * tot_h,
+                x[1] + Ts * x[3] + 0.5 * Ts * Ts * tot_v,
+                x[2] + Ts * tot_h, x[3] + Ts * tot_v,
+                ar_t * x[4] + (1.0 - ar_t) * u[0], ar_m * x[5] + (1.0 - ar_m) * u[1])
+
     def update(self, st: EstimatorState, yaw: float, pitch: float, w_tail: float,
                w_main: float, u_in_effect: tuple[float, float], steps: int = 1) -> list[float]:
         """Fold in one sample; returns the estimate (a fresh list, safe to keep).
@@ -103,7 +129,9 @@ class TrmsEstimator:
         ``u_in_effect`` is the input applied from this sample on (as the device reports it);
         it is used for the prediction to the next sample. ``steps`` is the number of ticks
         since the previous sample (more than one when samples were lost or skipped): the
-        prediction runs that many ticks with the input that was in effect.
+        prediction runs that many ticks, the first with the input that was in effect before
+        and the later ones with the command that answered the last sample, which this sample
+        reports as in effect.
         """
         x = st.x
         it, im = self._inv_k
@@ -111,39 +139,34 @@ class TrmsEstimator:
             x[:] = [yaw, pitch, 0.0, 0.0, w_tail * it, w_main * im]
             st.started = True
         else:
-            Ts = self.Ts
+            pred = st.predicted
+            if pred is None:
+                pred = self._predict(x, st.d, st.u_prev)
+            if steps > 1:
+                # Open-loop over the lost ticks, then one more prediction to this sample.
+                x[:] = pred
+                for _ in range(steps - 2):
+                    x[:] = self._predict(x, st.d, u_in_effect)
+                pred = self._predict(x, st.d, u_in_effect)
             k0, k1, k2 = self.K
             d = st.d
-            ar_t, ar_m = self._ar
             lr = self._lr
-            u = st.u_prev
-            for _ in range(steps - 1):
-                # Open-loop prediction over lost ticks: the first interval had the old input
-                # in effect, the later ones the command that answered the last sample, which
-                # this sample reports as in effect.
-                a_h, a_v = self.accel(x, u)
-                for j, acc in ((0, a_h), (1, a_v)):
-                    tot = acc + d[j]
-                    x[j] += Ts * x[2 + j] + 0.5 * Ts * Ts * tot
-                    x[2 + j] += Ts * tot
-                x[4] = ar_t * x[4] + (1.0 - ar_t) * u[0]
-                x[5] = ar_m * x[5] + (1.0 - ar_m) * u[1]
-                u = u_in_effect
-            a_h, a_v = self.accel(x, u)
-            ut = ar_t * x[4] + (1.0 - ar_t) * u[0]
-            um = ar_m * x[5] + (1.0 - ar_m) * u[1]
+            ang_h, ang_v, rate_h, rate_v, ut, um = pred
             x[4] = ut + lr * (w_tail * it - ut)
             x[5] = um + lr * (w_main * im - um)
-            for j, meas, acc in ((0, yaw, a_h), (1, pitch, a_v)):
-                tot = acc + d[j]
-                ang = x[j] + Ts * x[2 + j] + 0.5 * Ts * Ts * tot
-                rate = x[2 + j] + Ts * tot
-                nu = meas - ang
-                db = self.deadband
-                if db:
-                    nu = nu - db if nu > db else (nu + db if nu < -db else 0.0)
-                x[j] = ang + k0 * nu
-                x[2 + j] = rate + k1 * nu
-                d[j] += k2 * nu
+            db = self.deadband
+            nu = yaw - ang_h
+            if db:
+                nu = nu - db if nu > db else (nu + db if nu < -db else 0.0)
+            x[0] = ang_h + k0 * nu
+            x[2] = rate_h + k1 * nu
+            d[0] += k2 * nu
+            nu = pitch - ang_v
+            if db:
+                nu = nu - db if nu > db else (nu + db if nu < -db else 0.0)
+            x[1] = ang_v + k0 * nu
+            x[3] = rate_v + k1 * nu
+            d[1] += k2 * nu
+        st.predicted = None
         st.u_prev = [u_in_effect[0], u_in_effect[1]]
         return list(x)

@@ -74,3 +74,10 @@ class ControlPipeline:
         self.mv = (volts_to_mv(u[0], lim), volts_to_mv(u[1], lim))
         self.x_hat, self.ref, self.si, self.u = x, ref, si, u
         return self.mv
+
+    def prepare(self) -> None:
+        """Do now what the next ``tick`` can do ahead of its sample: the estimator's
+        prediction. A loop calls this once its command is out; ``tick`` works without it and
+        gives the same result."""
+        if not self.ideal:
+            self.estimator.predict(self.est_state)

@@ -182,3 +182,33 @@ def test_deadband_lowers_input_total_variation(deadband_reports):
     for axis in ("yaw", "pitch"):
         assert (with_["windows"][0][axis]["max_abs_err_deg"]
                 <= without["windows"][0][axis]["max_abs_err_deg"] + 1.5 * q_deg)
+
+
+# --- predicting ahead of the sample -----------------------------------------------------------
+
+def test_predicting_early_changes_no_estimate_and_lost_ticks_are_bridged(trajectory):
+    """A loop predicts after its command is out (``predict``); ``update`` alone must give the
+    very same estimates, with samples lost on the way too; and bridging lost ticks must keep
+    the estimate on the plant (it predicts with the input in effect)."""
+    p, Ts, X, U = trajectory
+    cfg = load_config(SIM1)
+    est = build.estimator(cfg)
+    lazy, early = est.initial_state(), est.initial_state()
+    rng = np.random.default_rng(3)
+    k, last, worst = 0, 0, 0.0
+    while k < len(X):
+        x = X[k]
+        y = (x[0], x[1], p.tail.speed_gain * x[4], p.main.speed_gain * x[5])
+        steps = k - last if k else 1
+        a = est.update(lazy, *y, (U[k][0], U[k][1]), steps)
+        b = est.update(early, *y, (U[k][0], U[k][1]), steps)
+        assert a == b, k
+        est.predict(early)
+        if k > 2000:
+            worst = max(worst, abs(a[2] - x[2]), abs(a[3] - x[3]))
+        last = k
+        # Lose up to 4 samples now and then; the inputs here change slowly, so the input in
+        # effect over a gap is nearly the one the estimator assumes.
+        k += 1 + (int(rng.integers(1, 5)) if rng.random() < 0.05 else 0)
+    assert early.predicted is not None and lazy.predicted is None
+    assert worst < 0.02, worst  # rad/s: the rate estimate stays on the plant across gaps

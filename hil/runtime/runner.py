@@ -402,6 +402,7 @@ class Runner:
             reason = limits.check(si[0], si[1], xh[2], xh[3])
             if reason is not None:
                 raise RunError(f"limit exceeded at t = {k * Ts:.3f} s: {reason}")
+            pipe.prepare()  # the next tick's prediction, while the device works
             if k >= next_check:
                 next_check = k + check_every
                 c = s.counters

@@ -73,7 +73,13 @@ class SerialTransport:
                 self._port.write(data)
                 return
             # One write(2) on the descriptor: pyserial's write adds two selects per call.
-            view = memoryview(data)
+            try:
+                n = os.write(self._fd, data)
+            except BlockingIOError:
+                n = 0
+            if n == len(data):
+                return
+            view = memoryview(data)[n:]  # the rest, once the port takes it
             while view:
                 try:
                     view = view[os.write(self._fd, view):]
