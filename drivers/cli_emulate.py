@@ -20,6 +20,7 @@ from drivers.fake import FakeDevice, parse_faults
 from drivers.integrator_plant import IntegratorPlant
 from hil.commands.common import add_config_args
 from hil.errors import UsageError
+from hil.runtime.rt import realtime
 
 __all__ = ["add_parser", "run"]
 
@@ -65,19 +66,20 @@ def add_parser(sub) -> None:
         p.set_defaults(func=run, fake=fake)
 
 
-def _plant(args) -> tuple[PlantPort, int, str]:
-    """The plant, its tick period (µs) and a description."""
+def _plant(args) -> tuple[PlantPort, int, str, int]:
+    """The plant, its tick period (µs), a description and the real-time priority to serve
+    it at (``runtime.rt_priority``; 0 for the stand-in plant)."""
     if args.plant == "integrator":
         if args.config is not None or args.overrides:
             raise UsageError("--plant integrator takes no CONFIG or --set")
         plant = IntegratorPlant(tick_period_s=_INTEGRATOR_TICK_US / 1e6)
-        return plant, _INTEGRATOR_TICK_US, "double-integrator plant"
+        return plant, _INTEGRATOR_TICK_US, "double-integrator plant", 0
     from hil.config import load_config
     from hil.sim_device import TrmsPlantPort
 
     cfg = load_config(args.config, args.overrides)
     return (TrmsPlantPort.from_config(cfg), round(cfg.sample_time_s * 1e6),
-            f"TRMS plant of {cfg.name}")
+            f"TRMS plant of {cfg.name}", cfg["runtime.rt_priority"])
 
 
 def run(args) -> int:
@@ -89,7 +91,7 @@ def run(args) -> int:
         exit_with_parent(args.exit_with_parent, signal.SIGTERM)
     if args.tcp is not None and not 0 <= args.tcp <= 65535:
         raise UsageError(f"--tcp {args.tcp}: a port is within 0..65535")
-    plant, tick_us, what = _plant(args)
+    plant, tick_us, what, rt_priority = _plant(args)
     options = dict(lockstep=args.lockstep, min_tick_period_us=tick_us,
                    max_tick_period_us=tick_us)
     device: Endpoint
@@ -131,8 +133,16 @@ def run(args) -> int:
         # A lockstep emulator on a pty spins between commands: it answers at once instead of
         # a wake-up later (a busy core, but lockstep is "as fast as possible" anyway).
         pty = args.tcp is None
-        serve(device, link, stop_r, spin_s=LOCKSTEP_SPIN_S if args.lockstep and pty else 0.0,
-              deadline_spin_us=DEADLINE_SPIN_US if not args.lockstep and pty else 0)
+        # A free-running device keeps real time, as the rig's microcontroller does: at
+        # SCHED_FIFO (where allowed) no other process delays its ticks. Lockstep time is
+        # virtual and needs no priority.
+        with realtime(0 if args.lockstep else rt_priority, lock_memory=not args.lockstep) \
+                as scheduling:
+            if "refused" in scheduling:
+                print(f"hil {name}: {scheduling}", file=sys.stderr, flush=True)
+            serve(device, link, stop_r,
+                  spin_s=LOCKSTEP_SPIN_S if args.lockstep and pty else 0.0,
+                  deadline_spin_us=DEADLINE_SPIN_US if not args.lockstep and pty else 0)
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)

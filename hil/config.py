@@ -318,6 +318,13 @@ SCHEMA: dict = {
                                          "frames of one second are bad", lo=0, hi=1),
         "warn_bad_frame_fraction": Number(0.001, "warn above this fraction of bad frames per "
                                           "second", lo=0, hi=1),
+        "rt_priority": Number(50, "SCHED_FIFO priority (1-99) of the control loop and of "
+                              "a free-running emulator (real-time runs; lockstep runs keep "
+                              "the normal scheduler); 0: the normal scheduler. Where the OS "
+                              "refuses it the run goes on, with a warning",
+                              lo=0, hi=99, integer=True),
+        "lock_memory": Bool(True, "lock the loop's memory (mlockall) while it runs, where "
+                            "the OS allows it: no page faults in a tick"),
     },
     "limits": {
         "yaw_deg": Vector([-170.0, 170.0], "soft limits of yaw (deg): outside, the run aborts"),

@@ -22,6 +22,7 @@ host dies outright the outputs go to 0 V within the watchdog time.
 
 from __future__ import annotations
 
+import contextlib
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -34,7 +35,7 @@ from hil.config import Config
 from hil.errors import RunError
 from hil.pipeline import ControlPipeline
 from hil.report import RunTrace, make_report
-from hil.runtime.rt import quiet_gc, set_timer_slack_ns
+from hil.runtime.rt import quiet_gc, realtime, set_timer_slack_ns
 from hil.runtime.transport import LinkLost
 from hil.sensors import SensorScales, mv_to_volts
 from hil.simulate import SafetyLimits
@@ -71,6 +72,7 @@ class RunResult:
     failure: RunError | None = None
     phase: str = "done"
     safe_stop: str = ""
+    scheduling: str = "normal"
 
     def report(self, windows, limit_v: float, scenario: str) -> dict:
         rep = make_report(self.trace, windows, limit_v, scenario)
@@ -82,6 +84,7 @@ class RunResult:
             "compute_us_p50": _pct(self.compute_us[:n], 50),
             "compute_us_p99": _pct(self.compute_us[:n], 99),
             "missed_ticks": self.missed_ticks, "stale_commands": self.stale_commands,
+            "scheduling": self.scheduling,
         }
         rep["link"] = dict(self.link)
         if self.failure is not None:
@@ -266,8 +269,9 @@ class Runner:
             # after it would outlast the device's watchdog before the first command.
             with quiet_gc():
                 self._open()
-                self._set_phase("running")
-                self._loop(ticks)
+                with self._scheduling():
+                    self._set_phase("running")
+                    self._loop(ticks)
             self.result.phase = "done"
         except KeyboardInterrupt as exc:
             self.result.failure = Interrupted(f"interrupted ({exc or 'Ctrl-C'}) at phase "
@@ -287,6 +291,21 @@ class Runner:
             self._event("error", "fault", str(self.result.failure))
         self._finish_counters()
         return self.result
+
+    @contextlib.contextmanager
+    def _scheduling(self):
+        """SCHED_FIFO and locked memory for the loop when the device keeps real time.
+
+        A lockstep device's time is virtual: nothing is late, and a loop at real-time
+        priority would only take the CPU from the recording's writer.
+        """
+        live = not self._lockstep
+        priority = self.cfg["runtime.rt_priority"] if live else 0
+        with realtime(priority, live and self.cfg["runtime.lock_memory"]) as what:
+            self.result.scheduling = what
+            if "refused" in what or "not locked" in what:
+                self._event("warning", "scheduling", what)
+            yield
 
     def _finish_counters(self) -> None:
         c = self.session.counters
