@@ -10,17 +10,57 @@
 See ``docs/recording.md`` for the file layout.
 """
 
-from hil.recording.reader import (
-    Event,
-    Recording,
-    RecoverStats,
-    TopicInfo,
-    TruncatedRecordingWarning,
-    open_recording,
-    recover,
-)
-from hil.recording.recorder import Attachment, LogLevel, Recorder, Topic
-from hil.recording.schema import FIELD_TYPES, TopicSpec, topics_markdown_table
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from hil.recording.reader import (
+        Event,
+        Recording,
+        RecoverStats,
+        TopicInfo,
+        TruncatedRecordingWarning,
+        open_recording,
+        recover,
+    )
+    from hil.recording.recorder import Attachment, LogLevel, Recorder, Topic
+    from hil.recording.schema import FIELD_TYPES, TopicSpec, topics_markdown_table
+
+# Imported on first use (PEP 562): the writer process (``python -m hil.recording.writer``)
+# imports this package first, and it needs neither the reader nor what the reader imports
+# (lz4, mcap.writer): at its start-up, ~60 ms of CPU on a 2 vCPU VM.
+_MODULE_OF = {
+    **dict.fromkeys(
+        [
+            "Event",
+            "Recording",
+            "RecoverStats",
+            "TopicInfo",
+            "TruncatedRecordingWarning",
+            "open_recording",
+            "recover",
+        ],
+        "hil.recording.reader",
+    ),
+    **dict.fromkeys(["Attachment", "LogLevel", "Recorder", "Topic"], "hil.recording.recorder"),
+    **dict.fromkeys(["FIELD_TYPES", "TopicSpec", "topics_markdown_table"], "hil.recording.schema"),
+}
+
+
+def __getattr__(name: str) -> Any:
+    module = _MODULE_OF.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *_MODULE_OF])
+
 
 __all__ = [
     "FIELD_TYPES",
