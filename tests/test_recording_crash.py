@@ -142,7 +142,7 @@ def test_a_file_cut_anywhere_reads_its_complete_records_and_recovers(reference_b
                 assert counts[topic] <= TICKS
                 # a prefix of what was logged, in order
                 np.testing.assert_array_equal(
-                    np.diff(columns["log_time_ns"]), np.full(counts[topic] - 1, 1_000_000)
+                    np.diff(columns["log_time_ns"]), np.full(max(counts[topic] - 1, 0), 1_000_000)
                 )
         stats = recover(broken, fixed)
         assert {t: n for t, n in stats.per_topic.items() if t != "/events"} == counts

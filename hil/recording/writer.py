@@ -6,12 +6,14 @@ stdin. It runs at a lower priority (nice +10) in its own process, so its Python 
 compression never hold the control loop's GIL.
 
 For each batch announced on the notify pipe it copies the records out of the ring, acks the
-batch (freeing that ring space), and keeps the messages in memory grouped by channel. At most
-``chunk_period_s`` after the first of them arrived, or once they span ``chunk_period_s`` of log
-time (so a loop running faster than real time gets the same chunks), it writes them as one zstd
-chunk, channel by channel (same-channel messages side by side compress ~2 % smaller than
-tick-interleaved ones; readers order by the message indexes, not by position), flushes the
-file and fsyncs it.
+batch (freeing that ring space), and keeps the messages in memory grouped by channel, already
+as MCAP Message records built with numpy (a few numpy calls per batch, not Python calls per
+message). At most ``chunk_period_s`` after the first of them arrived, or once they span
+``chunk_period_s`` of log time (so a loop running faster than real time gets the same chunks),
+it writes them as one zstd chunk, channel by channel (same-channel messages side by side
+compress ~2 % smaller than tick-interleaved ones; readers order by the message indexes, not by
+position), flushes the file and fsyncs it. The MCAP records are written by
+:class:`hil.recording.mcap_out.McapOut`.
 
 It finalises the file (summary, chunk indexes, statistics) when the loop closes the recorder, and
 also when the loop's process dies (end of file on the pipe), so a ``kill -9`` of the loop leaves a
@@ -21,9 +23,16 @@ group, and the loop, not the writer, decides when the recording ends.
 
 from __future__ import annotations
 
+import os
+
+if __name__ == "__main__":
+    # The writer does no linear algebra, and numpy's OpenBLAS starts a thread per core at
+    # import that spins waiting for work: ~0.1 s of CPU (2 vCPU VM), a fifth of all the
+    # writer spends on a 60 s recording. Set before numpy is imported, so only here.
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 import json
 import mmap
-import os
 import pickle
 import select
 import signal
@@ -31,8 +40,15 @@ import sys
 import time
 from typing import Any, BinaryIO
 
-from mcap.writer import CompressionType, Writer
+import numpy as np
 
+from hil.recording.mcap_out import (
+    McapOut,
+    fixed_block,
+    message_dtype,
+    message_head,
+    message_records,
+)
 from hil.recording.recorder import (
     ACK,
     CLOSE_MARK,
@@ -104,23 +120,42 @@ def event_json(log_time_ns: int, payload: bytes | memoryview) -> bytes:
 
 
 class _FileWriter:
-    """The MCAP side: channels, grouped pending messages, timed chunk flushes."""
+    """The MCAP side: channels, grouped pending messages, timed chunk flushes.
+
+    Ring records of a per-tick topic all have the topic's size, and the loop logs its topics in
+    the same order every tick, so a batch is mostly one pattern of records (one per topic)
+    repeated. :meth:`add_batch` reads one period of it in Python and checks the repetitions
+    with numpy (:meth:`_run`); anything else (an event, a dropped message, another order) ends
+    a run, and events take a Python step each. :meth:`flush` turns each run, across batches,
+    into MCAP Message records with a few numpy calls per topic (:meth:`_records`).
+    """
 
     def __init__(self, out: BinaryIO, setup: dict[str, Any]):
         self.out = out
         self.fsync = bool(setup["fsync"])
         self.chunk_period_s = float(setup["chunk_period_s"])
         self.chunk_period_ns = round(self.chunk_period_s * 1e9)
-        # Chunks are cut by flush(), never by size inside add_message.
-        self.mcap = Writer(out, chunk_size=2**62, compression=CompressionType.ZSTD)
+        self.mcap = McapOut(out)
         self.mcap.start(profile="", library=setup["library"])
         self.channel_ids: list[int] = []
-        for topic, fields in setup["topics"]:
+        # Per per-tick channel index: ring record size, Message dtype and head, and the ring
+        # header's (channel index, record length) read as one uint64.
+        self.record_sizes: list[int] = []
+        self.message_dtypes: list[np.dtype] = []
+        self.message_heads: list[np.void] = []
+        self.ring_keys: list[int] = []
+        for index, (topic, fields) in enumerate(setup["topics"]):
             layout = TopicLayout.build(topic, fields)
             schema_id = self.mcap.register_schema(
                 layout.schema_name, "ros2msg", layout.schema_text.encode()
             )
-            self.channel_ids.append(self.mcap.register_channel(topic, "cdr", schema_id))
+            channel_id = self.mcap.register_channel(topic, "cdr", schema_id)
+            self.channel_ids.append(channel_id)
+            size = RING_HEADER.size + layout.cdr_size
+            self.record_sizes.append(size)
+            self.message_dtypes.append(message_dtype(layout.cdr_size))
+            self.message_heads.append(message_head(channel_id, layout.cdr_size))
+            self.ring_keys.append(index | size << 32)
         log_schema = self.mcap.register_schema(
             "foxglove.Log", "jsonschema", json.dumps(FOXGLOVE_LOG_SCHEMA).encode()
         )
@@ -131,7 +166,13 @@ class _FileWriter:
         for name, media_type, data, log_time, create_time in setup["attachments"]:
             self.mcap.add_attachment(create_time, log_time, name, media_type, data)
         self.sync()
+        # Until the next flush: the batches as copied out of the ring, the runs of repeated
+        # records found in them (offset in the batches joined, pattern, repetitions), and per
+        # channel the events' (log time, JSON) pairs (only the events channel has any).
+        self.batches: list[bytes] = []
+        self.runs: list[tuple[int, tuple[int, ...], int]] = []
         self.pending: list[list[tuple[int, bytes]]] = [[] for _ in self.channel_ids]
+        self._patterns: dict[tuple[int, ...], np.dtype] = {}
         self.pending_bytes = 0
         self.flush_due = float("inf")
         self.first_log_time = 0
@@ -139,38 +180,150 @@ class _FileWriter:
 
     def add_batch(self, batch: bytes) -> None:
         """Parse ring records and keep their messages; flush if they span a chunk period."""
-        offset = 0
-        end = len(batch)
-        unpack = RING_HEADER.unpack_from
-        head = RING_HEADER.size
-        pending = self.pending
+        if not batch:
+            return
         if not self.pending_bytes:
             self.flush_due = time.monotonic() + self.chunk_period_s
-            self.first_log_time = unpack(batch, 0)[0]
-        log_time = self.first_log_time
-        while offset < end:
-            log_time, index, size = unpack(batch, offset)
-            if index == self.event_index:
-                data = event_json(log_time, memoryview(batch)[offset + head : offset + size])
-            else:
-                data = batch[offset + head : offset + size]
-            pending[index].append((log_time, data))
-            offset += size
-        self.pending_bytes += end
+            self.first_log_time = RING_HEADER.unpack_from(batch, 0)[0]
+        log_time = self._parse(batch, self.pending_bytes)
+        self.batches.append(batch)
+        self.pending_bytes += len(batch)
         if log_time - self.first_log_time >= self.chunk_period_ns:
             self.flush()
 
+    def _parse(self, batch: bytes, base: int) -> int:
+        """Find the runs and events of a batch that starts at ``base`` in the pending batches;
+        the log time of its last record."""
+        unpack = RING_HEADER.unpack_from
+        sizes = self.record_sizes
+        per_tick = len(sizes)
+        end = len(batch)
+        offset = 0
+        last = 0
+        while offset < end:
+            # One period: per-tick records up to a repeated topic, an event or the end.
+            pattern: list[int] = []
+            pos = offset
+            repeats = False
+            while pos < end:
+                log_time, index, size = unpack(batch, pos)
+                if index >= per_tick:
+                    break
+                if index in pattern:
+                    repeats = True
+                    break
+                if size != sizes[index]:
+                    raise ValueError(
+                        f"ring record at {pos}: {size} bytes for channel index {index}, "
+                        f"expected {sizes[index]}"
+                    )
+                pattern.append(index)
+                pos += size
+            if pattern:
+                stride = pos - offset
+                key = tuple(pattern)
+                reps, last = self._run(
+                    batch, offset, key, (end - offset) // stride if repeats else 1
+                )
+                runs = self.runs
+                if (
+                    runs
+                    and runs[-1][1] == key
+                    and runs[-1][0] + runs[-1][2] * stride == base + offset
+                ):
+                    runs[-1] = (runs[-1][0], key, runs[-1][2] + reps)  # continues the last run
+                else:
+                    runs.append((base + offset, key, reps))
+                offset += reps * stride
+                continue
+            if index != self.event_index or size < RING_HEADER.size or offset + size > end:
+                raise ValueError(f"ring record at {offset}: channel index {index}, {size} bytes")
+            head = RING_HEADER.size
+            data = event_json(log_time, memoryview(batch)[offset + head : offset + size])
+            self.pending[index].append((log_time, data))
+            last = log_time
+            offset += size
+        return last
+
+    def _run(
+        self, batch: bytes, offset: int, pattern: tuple[int, ...], reps: int
+    ) -> tuple[int, int]:
+        """How many repetitions of ``pattern`` follow at ``offset`` (at most ``reps``), and the
+        log time of the last record of the last one.
+
+        The first repetition is known to be there; the others are checked (every record's
+        channel index and length) up to the first that differs.
+        """
+        dtype = self._pattern_dtype(pattern)
+        view = np.frombuffer(batch, dtype=dtype, count=reps, offset=offset)
+        if reps > 1:
+            keys = self.ring_keys
+            ok = view["k0"] == keys[pattern[0]]
+            for k in range(1, len(pattern)):
+                ok &= view[f"k{k}"] == keys[pattern[k]]
+            if not ok.all():
+                reps = int(ok.argmin())
+        return reps, int(view[f"t{len(pattern) - 1}"][reps - 1])
+
+    def _pattern_dtype(self, pattern: tuple[int, ...]) -> np.dtype:
+        """dtype of one repetition: per record k, ``t{k}`` log time, ``k{k}`` (channel index,
+        length) as one uint64, ``d{k}`` the CDR message."""
+        dtype = self._patterns.get(pattern)
+        if dtype is not None:
+            return dtype
+        names, formats, offsets = [], [], []
+        pos = 0
+        for k, index in enumerate(pattern):
+            size = self.record_sizes[index]
+            names += [f"t{k}", f"k{k}", f"d{k}"]
+            formats += ["<u8", "<u8", f"V{size - RING_HEADER.size}"]
+            offsets += [pos, pos + 8, pos + RING_HEADER.size]
+            pos += size
+        dtype = np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": pos})
+        self._patterns[pattern] = dtype
+        return dtype
+
+    def _records(self) -> list[list[np.ndarray]]:
+        """The pending runs as Message records: per per-tick channel, arrays in log order.
+
+        One set of numpy calls per run, and runs continue across batches, so a chunk of a
+        loop that logs its topics in the same order every tick is one run.
+        """
+        joined = self.batches[0] if len(self.batches) == 1 else b"".join(self.batches)
+        out: list[list[np.ndarray]] = [[] for _ in self.record_sizes]
+        for offset, pattern, reps in self.runs:
+            view = np.frombuffer(joined, self._pattern_dtype(pattern), count=reps, offset=offset)
+            for k, index in enumerate(pattern):
+                records = np.empty(reps, self.message_dtypes[index])
+                records["head"] = self.message_heads[index]
+                times = view[f"t{k}"]
+                records["log_time"] = times
+                records["publish_time"] = times
+                records["data"] = view[f"d{k}"]
+                out[index].append(records)
+        return out
+
     def flush(self) -> None:
         """Write the pending messages as one chunk, channel by channel, and sync the file."""
-        add = self.mcap.add_message
-        for channel_id, messages in zip(self.channel_ids, self.pending, strict=True):
-            for log_time, data in messages:
-                add(channel_id, log_time, data, log_time)
-            self.messages += len(messages)
-            messages.clear()
+        records = self._records()
+        blocks = []
+        for index, channel_id in enumerate(self.channel_ids):
+            if index == self.event_index:
+                if not self.pending[index]:
+                    continue
+                block = message_records(channel_id, self.pending[index])
+                self.pending[index] = []
+            elif records[index]:
+                block = fixed_block(channel_id, records[index])
+            else:
+                continue
+            blocks.append(block)
+            self.messages += len(block.log_times)
+        self.batches.clear()
+        self.runs.clear()
         self.pending_bytes = 0
         self.flush_due = float("inf")
-        self.mcap.flush()
+        self.mcap.add_chunk(blocks)
         self.sync()
 
     def sync(self) -> None:
