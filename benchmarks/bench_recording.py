@@ -10,10 +10,16 @@
 - ``record_us_per_tick_unpaced``: the same call in ``hil simulate``'s loop, ticks back to back
   (hot caches): the code's own cost.
 - ``record_read_s``: seconds to open a 60 s recording and decode both per-tick topics.
+- ``record_writer_cpu_us_per_tick``: CPU time (user + sys) of the writer process, from its
+  start to its exit, over ticks, for a 60 000-tick recording of both per-tick topics opened as
+  the runtime opens it (``open_run_recording``). The values are those of a ``simulate`` run of
+  paper_sim1, captured once and then logged back to back at 1 ms log-time spacing. Median of 3;
+  ``no_ticks_cpu_s`` is the CPU time of a writer that records no tick (start-up, finalising).
 """
 
 from __future__ import annotations
 
+import resource
 import subprocess
 import sys
 import tempfile
@@ -27,6 +33,7 @@ from hil.recording import open_recording
 from hil.runtime.backends import open_backend
 from hil.runtime.runner import Runner
 from hil.simulate import simulate
+from hil.tick_topics import SAMPLE as TOPICS_SAMPLE
 from hil.tick_topics import TOPICS, TickLogger, open_run_recording
 
 CONFIG = "configs/paper_sim1.yaml"
@@ -113,9 +120,60 @@ def record_read_s() -> dict:
     return {"seconds": round(float(np.median(times)), 3), "ticks": 60_000}
 
 
+def _captured_ticks() -> tuple[object, list[tuple[str, int, tuple]]]:
+    """The config and every ``log`` call (topic, log time, values) of a simulate run."""
+    cfg = load_config(CONFIG)
+    calls: list[tuple[str, int, tuple]] = []
+
+    class Capture:
+        def topic(self, name):
+            return name
+
+        def log(self, topic, log_time_ns, values):
+            calls.append((topic, log_time_ns, values))
+
+    logger = TickLogger(Capture(), time.time_ns(), round(cfg.sample_time_s * 1e9))
+    simulate(cfg, lambda k, pipe, counts, mv_eff, plant: logger.log(
+        k, pipe, (*counts, *mv_eff), k * 1000, k & 0xFFFF, 2))
+    return cfg, calls
+
+
+def _children_cpu_s() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+def record_writer_cpu_us_per_tick() -> dict:
+    cfg, calls = _captured_ticks()
+    ticks = sum(1 for topic, _, _ in calls if topic == TOPICS_SAMPLE)
+    runs = []
+    with tempfile.TemporaryDirectory() as d:
+        for n in range(3):
+            rec, _ = open_run_recording(cfg, "bench", "inproc", Path(d) / f"w{n}.mcap")
+            # The writer is still running here, so RUSAGE_CHILDREN (reaped children only) does
+            # not hold it yet; after close() it holds it, start-up included, and nothing else.
+            before = _children_cpu_s()
+            topics = {name: rec.topic(name) for name in TOPICS}
+            log = rec.log
+            try:
+                for topic, log_time_ns, values in calls:
+                    log(topics[topic], log_time_ns, values)
+            finally:
+                rec.close()
+            runs.append((_children_cpu_s() - before) / ticks * 1e6)
+        # The part of it that does not depend on the ticks: a writer that records none.
+        rec, _ = open_run_recording(cfg, "bench", "inproc", Path(d) / "empty.mcap")
+        before = _children_cpu_s()
+        rec.close()
+        start_s = _children_cpu_s() - before
+    return {"value": round(float(np.median(runs)), 2), "runs": [round(r, 2) for r in runs],
+            "ticks": ticks, "no_ticks_cpu_s": round(start_s, 3)}
+
+
 BENCHMARKS = {
     "record_bytes_per_tick": record_bytes_per_tick,
     "record_us_per_tick": record_us_per_tick,
     "record_us_per_tick_unpaced": record_us_per_tick_unpaced,
     "record_read_s": record_read_s,
+    "record_writer_cpu_us_per_tick": record_writer_cpu_us_per_tick,
 }
