@@ -15,4 +15,11 @@ The core modules (plant, sensors, dobc, trms_control, estimator, references, dis
 no I/O and keep their state in explicit records.
 """
 
+import os as _os
+
+# NumPy's OpenBLAS starts a thread per core that spins after each call; this project does
+# small vector work only, and on a 2-core machine that thread takes CPU from the loop and the
+# emulator (about 0.1 s at start-up alone). Must be set before numpy is first imported.
+_os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 __version__ = "0.1.0"
