@@ -5,10 +5,15 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from typing import TYPE_CHECKING
 
-from hil.config import Config, load_config
 from hil.errors import UsageError
-from hil.report import format_report, parse_window
+
+if TYPE_CHECKING:
+    from hil.config import Config
+
+# hil.config and hil.report (numpy, yaml) are imported where they are used: a dry run starts
+# its emulator child before it loads them, so the two start-ups overlap.
 
 __all__ = ["add_config_args", "add_report_args", "add_record_args", "load_from_args",
            "windows_from_args", "print_report"]
@@ -37,10 +42,14 @@ def add_record_args(p: argparse.ArgumentParser) -> None:
 
 
 def load_from_args(args) -> Config:
+    from hil.config import load_config
+
     return load_config(args.config, args.overrides)
 
 
 def windows_from_args(args) -> list[tuple[float, float]]:
+    from hil.report import parse_window
+
     try:
         return [parse_window(w) for w in args.windows]
     except ValueError as exc:
@@ -52,4 +61,6 @@ def print_report(rep: dict, as_json: bool) -> None:
         json.dump(rep, sys.stdout)
         sys.stdout.write("\n")
     else:
+        from hil.report import format_report
+
         print(format_report(rep))

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 from hil.commands.common import add_config_args, add_record_args, add_report_args, load_from_args
-from hil.commands.running import execute
-from hil.runtime.backends import begin_backend
 
 FAST_WATCHDOG_MS = 1000.0
 """Device watchdog of ``--fast`` runs (ms) unless ``--set runtime.watchdog_ms=`` says otherwise."""
@@ -41,6 +39,16 @@ def run(args) -> int:
         # watchdog would end a rehearsal at random. Lockstep time is virtual on top of that.
         ms = FAST_WATCHDOG_MS if args.fast else DRY_RUN_WATCHDOG_MS
         args.overrides = [*args.overrides, f"runtime.watchdog_ms={ms}"]
-    cfg = load_from_args(args)
     url = args.backend or f"emulator://?mode={'lockstep' if args.fast else 'free-run'}"
-    return execute(cfg, url, begin_backend(url, cfg), args, "dry-run")
+    from hil.runtime.backends import begin_backend
+
+    # The emulator child starts before this process loads the config and the run's modules
+    # (about 0.3 s each on the 2-core VM): the two start-ups overlap.
+    opening = begin_backend(url, args.config, args.overrides)
+    try:
+        cfg = load_from_args(args)
+        from hil.commands.running import execute
+    except BaseException:
+        opening.cancel()
+        raise
+    return execute(cfg, url, lambda: opening.open(cfg), args, "dry-run")

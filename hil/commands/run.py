@@ -7,7 +7,7 @@ import sys
 from hil.commands.common import add_config_args, add_record_args, add_report_args, load_from_args
 from hil.commands.running import execute
 from hil.errors import UsageError
-from hil.runtime.backends import begin_backend
+from hil.runtime.backends import open_backend
 
 
 def add_parser(sub) -> None:
@@ -44,4 +44,4 @@ def run(args) -> int:
     url = port if "://" in port else f"serial://{port}?baud={args.baud}"
     if not args.yes:
         _confirm(port)
-    return execute(cfg, url, begin_backend(url, cfg), args, "run")
+    return execute(cfg, url, lambda: open_backend(url, cfg), args, "run")

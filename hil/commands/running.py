@@ -128,11 +128,14 @@ def execute(cfg: Config, url: str, open_backend: Callable[[], Backend], args,
         result = runner.run()
     finally:
         signal.signal(signal.SIGTERM, previous)
-        backend.close()
-        if progress is not None:
-            progress.done()
-        if rec is not None:
-            rec.close()
+        try:
+            backend.close(wait=False)  # the child exits while the recording is finalised
+            if progress is not None:
+                progress.done()
+            if rec is not None:
+                rec.close()
+        finally:
+            backend.wait()
     rep = result.report(windows, cfg["plant.input_limit_v"], cfg.name)
     rep["backend"] = backend.url
     rep["device"] = result.device

@@ -19,13 +19,15 @@ import os
 import selectors
 import subprocess
 import sys
-from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 from urllib.parse import parse_qsl, urlsplit
 
-from hil.config import Config
 from hil.errors import UsageError
 from hil.runtime.transport import DeviceTransport, LinkLost, SerialTransport
+
+if TYPE_CHECKING:
+    from hil.config import Config
 
 __all__ = ["Backend", "open_backend", "begin_backend", "EMULATOR_START_TIMEOUT_S"]
 
@@ -43,12 +45,22 @@ class Backend:
     child: subprocess.Popen | None = None
     info: dict = field(default_factory=dict)
 
-    def close(self) -> None:
+    def close(self, wait: bool = True) -> None:
+        """Close the transport and stop the child, if any; ``wait=False`` only asks the child
+        to stop (SIGTERM), and :meth:`wait` reaps it later."""
         try:
             self.transport.close()
         finally:
             if self.child is not None:
-                _stop_child(self.child)
+                if wait:
+                    _stop_child(self.child)
+                elif self.child.poll() is None:
+                    self.child.terminate()
+
+    def wait(self) -> None:
+        """Reap the child that :meth:`close` asked to stop (killed if it takes 3 s)."""
+        if self.child is not None:
+            _stop_child(self.child)
 
 
 def _stop_child(child: subprocess.Popen) -> None:
@@ -68,17 +80,18 @@ def _mode(query: dict, url: str) -> bool:
     return mode == "lockstep"
 
 
-def start_emulator(cfg: Config, lockstep: bool) -> subprocess.Popen:
-    """Start ``hil emulate --pty`` on the same config; :func:`emulator_path` waits for it.
+def start_emulator(source: str | None, overrides, lockstep: bool) -> subprocess.Popen:
+    """Start ``hil emulate --pty`` on config ``source`` (``None``: the embedded default) with
+    ``overrides``; :func:`emulator_path` waits for it.
 
     Call this from the main thread: the child's exit-with-parent signal fires when the thread
     that started it ends (``PR_SET_PDEATHSIG``), not only when this process does.
     """
     cmd = [sys.executable, "-m", "hil", "emulate", "--pty",
            "--lockstep" if lockstep else "--free-run", "--exit-with-parent", str(os.getpid())]
-    if cfg.source is not None:
-        cmd.append(cfg.source)
-    for o in cfg.overrides:
+    if source is not None:
+        cmd.append(str(source))
+    for o in overrides:
         cmd += ["--set", o]
     # Its own process group: a Ctrl-C at the terminal (SIGINT to the foreground group) must
     # reach only the host, which then stops the run safely through the emulator and closes it.
@@ -111,19 +124,38 @@ def _emulator_backend(url: str, child: subprocess.Popen, lockstep: bool) -> Back
     return Backend(url, transport, child, {"emulator_pid": child.pid, "pty": path})
 
 
-def begin_backend(url: str, cfg: Config) -> Callable[[], Backend]:
-    """Start opening the backend named by ``url``; the returned function finishes it.
+class Opening:
+    """A backend whose opening has begun (:func:`begin_backend`)."""
 
-    What must happen in the calling thread (starting an emulator child) happens now; the rest
-    (waiting for the child, opening its port) in the function, which another thread may run
-    while this one does other start-up work. Raises ``UsageError`` for a bad string now.
+    def __init__(self, url: str, child: subprocess.Popen | None, lockstep: bool):
+        self.url = url
+        self._child = child
+        self._lockstep = lockstep
+
+    def open(self, cfg: Config) -> Backend:
+        """Finish opening for a run of ``cfg`` (any thread may call this)."""
+        if self._child is None:
+            return open_backend(self.url, cfg)
+        return _emulator_backend(self.url, self._child, self._lockstep)
+
+    def cancel(self) -> None:
+        """Give up before :meth:`open` (a bad config): stop the child, if any."""
+        if self._child is not None:
+            _stop_child(self._child)
+
+
+def begin_backend(url: str, source: str | None, overrides) -> Opening:
+    """Begin opening the backend named by ``url`` before the run's config is loaded.
+
+    An emulator child (the config ``source`` and ``overrides`` are passed on to it) starts
+    now, in the calling thread, so that its start-up overlaps the host's; ``open(cfg)``
+    finishes any backend. Raises ``UsageError`` for a bad emulator URL now.
     """
     parts = urlsplit(url)
     if parts.scheme == "emulator":
         lockstep = _mode(dict(parse_qsl(parts.query)), url)
-        child = start_emulator(cfg, lockstep)
-        return lambda: _emulator_backend(url, child, lockstep)
-    return lambda: open_backend(url, cfg)
+        return Opening(url, start_emulator(source, overrides, lockstep), lockstep)
+    return Opening(url, None, False)
 
 
 def open_backend(url: str, cfg: Config) -> Backend:
@@ -143,7 +175,8 @@ def open_backend(url: str, cfg: Config) -> Backend:
         return Backend(url, SerialTransport(url))
     if parts.scheme == "emulator":
         lockstep = _mode(query, url)
-        return _emulator_backend(url, start_emulator(cfg, lockstep), lockstep)
+        return _emulator_backend(url, start_emulator(cfg.source, cfg.overrides, lockstep),
+                                 lockstep)
     if parts.scheme == "inproc":
         from drivers.device import DeviceCore
         from hil.sim_device import TrmsPlantPort
