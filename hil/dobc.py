@@ -240,6 +240,8 @@ class DobcController:
         }
         exec(compile(self.source, f"<dobc tick: {self.N} steps>", "exec"), namespace)
         self._step = namespace["_step"]
+        self._step_gen = namespace["_step_gen"]
+        self._pending = None
 
     def initial_state(self) -> DobcState:
         """A fresh state: filters start at their first command, eps = xi = 0, dhat_0 = 0."""
@@ -269,7 +271,32 @@ class DobcController:
             saturation and any transport delay); feeds the last step's observer and the
             ``u`` argument of ``f``/``g``.
         """
+        if self._pending is not None:
+            self.finish()
         return self._step(st, t, x, xd, xd_dot, u_applied)
+
+    def begin(self, st: DobcState, t: float, x: Vec, xd: Vec, xd_dot: Vec,
+              u_applied: Vec) -> list[float]:
+        """:meth:`step` in two halves: the input ``u_k`` now, the state advance at
+        :meth:`finish`. A loop sends the input first and advances while the device works.
+
+        ``st.z``, ``zbar``, ``v``, ``dhat`` and ``u_requested`` are this tick's on return;
+        ``eps``, ``xi``, ``vf`` and the observers advance at ``finish``, which the next
+        ``begin`` or ``step`` calls if nobody did. The arithmetic is :meth:`step`'s.
+        """
+        if self._pending is not None:
+            self.finish()
+        gen = self._step_gen(st, t, x, xd, xd_dot, u_applied)
+        u = next(gen)
+        self._pending = gen
+        return u
+
+    def finish(self) -> None:
+        """Advance the state of the tick :meth:`begin` started (nothing if none is open)."""
+        gen, self._pending = self._pending, None
+        if gen is not None:
+            for _ in gen:  # runs the rest of the tick; it yields nothing more
+                pass
 
     def _start(self, st: DobcState, x: Vec) -> None:
         for i, s in enumerate(self.steps):
@@ -336,6 +363,7 @@ class DobcController:
             L.append(f"    u{j} = {self.u_min[j]!r} if u{j} < {self.u_min[j]!r} else "
                      f"({self.u_max[j]!r} if u{j} > {self.u_max[j]!r} else u{j})")
         L.append(f"    st.u_requested = st.v[{last}]")
+        L.append(f"    yield [{', '.join(f'u{j}' for j in range(n))}]")
 
         # Advance compensators, integrators, filters and observers.
         Ts, bf = self.Ts, 1.0 - self._af
@@ -377,5 +405,10 @@ class DobcController:
                                  if g_entry(i, j, k) != "0.0") + ")" for j in ch) + "]")
         L.append(f"    st.eps = [{', '.join(f'ne{i}' for i in range(N))}]")
         L.append("    st.started = True")
+        # The generator form yields the input before the state advance (``begin``/``finish``);
+        # the plain function is the same lines without the yield, returning the input.
         L.append(f"    return [{', '.join(f'u{j}' for j in range(n))}]")
-        return "\n".join(L) + "\n"
+        plain = [line for line in L if not line.startswith("    yield ")]
+        gen = ["def _step_gen" + L[0][len("def _step"):]] + \
+            [line for line in L[1:] if not line.startswith("    return ")]
+        return "\n".join(plain) + "\n\n\n" + "\n".join(gen) + "\n"

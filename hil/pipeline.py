@@ -43,7 +43,8 @@ class ControlPipeline:
         self.last_k = -1
 
     def tick(self, k: int, counts: tuple[int, int, int, int], mv_in_effect: tuple[int, int],
-             true_state: tuple[float, ...] | None = None) -> tuple[int, int]:
+             true_state: tuple[float, ...] | None = None,
+             advance: bool = True) -> tuple[int, int]:
         """Compute the command (mV) answering sample ``k``.
 
         Parameters
@@ -56,6 +57,9 @@ class ControlPipeline:
             The command on the outputs from this sample on (mV), as the device reported it.
         true_state : tuple, optional
             With ``sensors.ideal``, the plant's true state replaces the estimate.
+        advance : bool
+            ``False``: return the command before the controller's state advance, which
+            :meth:`prepare` (or the next tick) does; the commands are the same either way.
         """
         t = k * self.Ts
         si = self.scales.to_si(*counts)
@@ -69,15 +73,18 @@ class ControlPipeline:
             x = self.estimator.update(self.est_state, si[0], si[1], si[2], si[3], u_eff, steps)
         self.last_k = k
         ref = self.reference.at(t)
-        u = self.controller.step(self.ctl_state, t, x, ref[:2], ref[2:], u_eff)
+        ctl = self.controller
+        u = (ctl.step if advance else ctl.begin)(self.ctl_state, t, x, ref[:2], ref[2:], u_eff)
         lim = self.limit_v
         self.mv = (volts_to_mv(u[0], lim), volts_to_mv(u[1], lim))
         self.x_hat, self.ref, self.si, self.u = x, ref, si, u
         return self.mv
 
     def prepare(self) -> None:
-        """Do now what the next ``tick`` can do ahead of its sample: the estimator's
+        """Finish this tick and do what the next one can do ahead of its sample: the
+        controller's state advance (after ``tick(..., advance=False)``) and the estimator's
         prediction. A loop calls this once its command is out; ``tick`` works without it and
         gives the same result."""
+        self.controller.finish()
         if not self.ideal:
             self.estimator.predict(self.est_state)

@@ -624,3 +624,28 @@ def test_state_copy_is_independent_and_replays_identically():
     b = [ctl.step(snap, k * TS, x, xd, [0.0, 0.0], [0.1, -0.1])
          for k, (x, xd) in enumerate(inputs[40:], start=40)]
     assert a == b
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_begin_and_finish_are_step_in_two_halves(case):
+    """A loop sends u from ``begin`` and advances with ``finish`` later (or the next
+    ``begin`` does): the inputs and every state must be exactly ``step``'s."""
+    make, nx = CASES[case]
+    steps = make()
+    m = steps[-1].n
+    inputs = random_inputs(zlib.crc32(f"halves/{case}".encode()), nx, m)
+    a = DobcController(steps, 35.0, TS, [-0.5] * m, [0.5] * m)
+    b = DobcController(steps, 35.0, TS, [-0.5] * m, [0.5] * m)
+    sa, sb = a.initial_state(), b.initial_state()
+    for k, (x, xd, xd_dot, u_app) in enumerate(inputs):
+        ua = a.step(sa, k * TS, x, xd, xd_dot, u_app)
+        ub = b.begin(sb, k * TS, x, xd, xd_dot, u_app)
+        assert ua == ub, k
+        assert sa.z == sb.z and sa.v == sb.v and sa.u_requested == sb.u_requested, k
+        if k % 3:  # now and then leave the advance to the next begin
+            b.finish()
+            assert (sa.eps, sa.xi, sa.vf, sa.delta) == (sb.eps, sb.xi, sb.vf, sb.delta), k
+    b.finish()
+    assert (sa.eps, sa.xi, sa.vf, sa.delta) == (sb.eps, sb.xi, sb.vf, sb.delta)
+    b.finish()  # nothing open: a no-op
+    assert sa.eps == sb.eps

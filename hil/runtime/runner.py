@@ -386,10 +386,13 @@ class Runner:
                                f"tachos {sample.tacho_tail}, {sample.tacho_main} counts)")
             counts = (sample.enc_yaw, sample.enc_pitch, sample.tacho_tail, sample.tacho_main)
             mv_eff = (sample.u_tail_mv, sample.u_main_mv)
-            mv = pipe.tick(k, counts, mv_eff)
+            mv = pipe.tick(k, counts, mv_eff, advance=False)
             tr.write(s.command(sample.seq, mv[0], mv[1]))
             self._last_ref = sample.seq
             t_done = clock()
+            # While the device works: the controller's state advance and the estimator's
+            # prediction for the next sample (the same arithmetic as a plain tick).
+            pipe.prepare()
             # Lateness: arrival delay relative to the best one seen (device clock aligned).
             # A lockstep device's clock is virtual: nothing can be late.
             if lockstep:
@@ -421,7 +424,6 @@ class Runner:
             reason = limits.check(si[0], si[1], xh[2], xh[3])
             if reason is not None:
                 raise RunError(f"limit exceeded at t = {k * Ts:.3f} s: {reason}")
-            pipe.prepare()  # the next tick's prediction, while the device works
             if k >= next_check:
                 next_check = k + check_every
                 c = s.counters
