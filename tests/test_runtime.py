@@ -319,3 +319,19 @@ def test_run_over_pyserial_socket_url_to_a_tcp_emulator(tmp_path):
         assert emulator.proc.poll() is None  # the device outlives the host's connection
     finally:
         emulator.kill()
+
+
+def test_real_time_settings_take_effect_before_arm_and_the_rig_watchdog_holds():
+    """Locking the memory takes tens of ms: done after ARM it tripped a 20 ms device
+    watchdog (seen in the record_us_per_tick benchmark). With the rig's watchdog, a
+    free-running device and the default settings, a run must end cleanly, with the loop
+    under the settings the report names."""
+    run = InProcessRun("inproc://emulator?mode=free-run", ["runtime.watchdog_ms=20"],
+                       duration_s=0.5)
+    res = run.run()
+    assert res.failure is None, res.failure
+    assert run.core.faults == 0
+    assert run.result.scheduling.startswith(("SCHED_FIFO 50", "normal (SCHED_FIFO refused"))
+    assert "memory locked" in res.scheduling or "memory not locked" in res.scheduling
+    assert ran_to_the_end(res.trace.n, 500)
+    assert os.sched_getscheduler(0) == os.SCHED_OTHER  # undone after the run

@@ -144,6 +144,7 @@ class Runner:
         self.clear_faults = clear_faults
         self.phase = "connect"
         self._last_ref = None
+        self._stopped = False
 
     # --- events ----------------------------------------------------------------------------
 
@@ -215,6 +216,9 @@ class Runner:
             "voltage_limit_mv": rep.voltage_limit_mv, "mode": int(rep.mode),
             "delay_ticks": rep.delay_ticks})
         self._lockstep = rep.mode == Mode.LOCKSTEP
+
+    def _arm(self) -> None:
+        s, tr = self.session, self.transport
         self._set_phase("arm")
         if self.clear_faults and s.identity is not None and s.identity.faults:
             self._event("warning", "clear_faults", f"clearing the device's latched faults "
@@ -227,7 +231,10 @@ class Runner:
             self._last_ref = s.last_sample.seq
 
     def _safe_stop(self) -> None:
-        """0 V and DISARM while the link is open, then close it. Never raises."""
+        """0 V and DISARM while the link is open, then close it. Never raises; once only."""
+        if self._stopped:
+            return
+        self._stopped = True
         s, tr = self.session, self.transport
         self.phase = "stopping"
         outcome = "nothing to stop: the device was never armed"
@@ -269,9 +276,16 @@ class Runner:
             # after it would outlast the device's watchdog before the first command.
             with quiet_gc():
                 self._open()
+                # Real-time scheduling and locked memory before ARM: locking the memory
+                # takes about 50 ms, more than a 20 ms device watchdog allows once armed.
+                # The safe stop runs before they are undone, for the same reason.
                 with self._scheduling():
-                    self._set_phase("running")
-                    self._loop(ticks)
+                    try:
+                        self._arm()
+                        self._set_phase("running")
+                        self._loop(ticks)
+                    finally:
+                        self._safe_stop()
             self.result.phase = "done"
         except KeyboardInterrupt as exc:
             self.result.failure = Interrupted(f"interrupted ({exc or 'Ctrl-C'}) at phase "
