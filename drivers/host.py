@@ -70,6 +70,7 @@ _BEFORE_STREAM = frozenset({LinkState.CLOSED, LinkState.HELLO_SENT, LinkState.OP
 """States in which a SAMPLE belongs to an earlier session (streaming starts at CONFIGURE)."""
 _ARMED = LinkState.ARMED
 _FAULT_BIT = int(Status.FAULT)  # a plain int: an IntFlag operator costs a Python call
+_ARMED_BIT = int(Status.ARMED)
 
 
 class HostSession:
@@ -220,7 +221,10 @@ class HostSession:
             if gap > 1:
                 self.samples_lost += gap - 1
         self.last_sample = msg
-        if msg.status & _FAULT_BIT and state in (LinkState.ARMED, LinkState.ARMING):
+        # While ARMING, a sample without the ARMED bit left the device before the ARM: its
+        # FAULT bit is the fault the ARM may be clearing, not a new one.
+        if msg.status & _FAULT_BIT and (state is _ARMED or (
+                state is LinkState.ARMING and msg.status & _ARMED_BIT)):
             self.state = LinkState.FAULTED
             self.reason = "device latched a fault"
         return True

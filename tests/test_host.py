@@ -175,3 +175,19 @@ def test_commands_are_numbered_after_the_arm_across_the_wrap():
 def test_session_id_must_be_a_non_zero_u32():
     with pytest.raises(ValueError):
         HostSession(0)
+
+
+def test_a_fault_bit_from_before_the_arm_is_not_a_new_fault():
+    """Samples sent before the device processed an ARM that clears a latched fault still
+    carry the FAULT bit; read while the host waits for the ARM's answer they must not fault
+    the session (they did once arming came 50 ms after configure). One from after the ARM
+    (ARMED bit set) with FAULT does."""
+    host = HostSession(S)
+    host.feed(identify())
+    host.state = LinkState.ARMING
+    prior = Sample(7, 7000, 0, 0, 0, 0, 0, 0, 0, int(Status.FAULT | Status.WATCHDOG))
+    host.feed(encode(prior))
+    assert host.state is LinkState.ARMING
+    armed = Sample(8, 8000, 0, 0, 0, 0, 0, 0, 0, int(Status.FAULT | Status.ARMED))
+    host.feed(encode(armed))
+    assert host.state is LinkState.FAULTED

@@ -145,6 +145,7 @@ class Runner:
         self.phase = "connect"
         self._last_ref = None
         self._stopped = False
+        self._ended_in: str | None = None
 
     # --- events ----------------------------------------------------------------------------
 
@@ -285,17 +286,20 @@ class Runner:
                         self._set_phase("running")
                         self._loop(ticks)
                     finally:
+                        self._ended_in = self.phase  # what a failure message names
                         self._safe_stop()
             self.result.phase = "done"
         except KeyboardInterrupt as exc:
             self.result.failure = Interrupted(f"interrupted ({exc or 'Ctrl-C'}) at phase "
-                                              f"{self.phase}; motors commanded to 0 V")
+                                              f"{self._ended_in or self.phase}; motors "
+                                              "commanded to 0 V")
             self.result.phase = "interrupted"
         except RunError as exc:
             self.result.failure = exc
             self.result.phase = "fault"
         except Exception as exc:  # a bug: still leave the rig safe, then report it
-            self.result.failure = RunError(f"internal error at phase {self.phase}: "
+            phase = self._ended_in or self.phase
+            self.result.failure = RunError(f"internal error at phase {phase}: "
                                            f"{type(exc).__name__}: {exc}")
             self.result.failure.__cause__ = exc
             self.result.phase = "fault"
