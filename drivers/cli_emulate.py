@@ -102,7 +102,9 @@ def run(args) -> int:
             raise UsageError(str(exc)) from None
         device = FakeDevice(plant, faults, **options)
     else:
-        device = DeviceCore(plant, **options)  # type: ignore[arg-type]
+        # Its own process: when it is scheduled late, its clock slips rather than bursting
+        # (DeviceCore.slip_when_late); it reports the slips when it stops.
+        device = DeviceCore(plant, slip_when_late=True, **options)  # type: ignore[arg-type]
 
     link: PtyLink | TcpLink
     if args.tcp is not None:
@@ -147,6 +149,11 @@ def run(args) -> int:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         link.close()
+        slips = getattr(device, "slips", 0)
+        if slips:
+            print(f"hil {name}: its clock slipped {slips} times, "
+                  f"{getattr(device, 'slipped_us', 0) / 1000:.1f} ms in all (this process was "
+                  "scheduled late)", file=sys.stderr, flush=True)
         os.close(stop_r)
         os.close(stop_w)
     print(f"hil {name}: stopped ({link.dropped_bytes} bytes dropped while no host read)",

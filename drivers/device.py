@@ -145,13 +145,21 @@ class DeviceCore:
         steps, gives both as its plant's step.
     proto_major, proto_minor, schema_hash : int
         What the device claims and checks in the handshake (the fake device lies here).
+    slip_when_late : bool
+        Free-run only, for an emulator in its own process: when it runs half a tick period
+        or more behind its clock (its process was not scheduled), its clock slips: it ticks
+        once, now, and the next tick is a whole period later, instead of sending the overdue
+        ticks in a burst (or two ticks a few µs apart), and its plant (which
+        advances one tick per tick) loses no step. ``slips`` and ``slipped_us`` count it; a
+        host sees it as a device-time jump between consecutive samples. A rig's timer does
+        not slip, so the fake device and the in-process device never do.
     """
 
     def __init__(self, plant: PlantPort, *, lockstep: bool = False,
                  device_uid: int = 0x454D_554C_4154_4F52, min_tick_period_us: int = 100,
                  max_tick_period_us: int = MAX_TICK_PERIOD_US,
                  proto_major: int = PROTOCOL_MAJOR, proto_minor: int = PROTOCOL_MINOR,
-                 schema_hash: int = SCHEMA_HASH):
+                 schema_hash: int = SCHEMA_HASH, slip_when_late: bool = False):
         counts = int(plant.encoder_counts_per_rev)
         tacho_nrad = round(plant.tacho_rad_s_per_count * 1e9)
         if not 0 < counts <= 0xFFFF_FFFF:
@@ -166,6 +174,9 @@ class DeviceCore:
             raise ValueError(f"voltage_limit_v {plant.voltage_limit_v} must be > 0")
         self.plant = plant
         self.lockstep = lockstep
+        self.slip_when_late = slip_when_late
+        self.slips = 0
+        self.slipped_us = 0
         self.device_uid = device_uid
         self.min_tick_period_us = min_tick_period_us
         self.max_tick_period_us = max_tick_period_us
@@ -368,6 +379,10 @@ class DeviceCore:
         if not self._streaming:
             return
         if not self.lockstep:
+            if self.slip_when_late and now - self._t_next_us >= self._period_us // 2:
+                self.slips += 1
+                self.slipped_us += now - self._t_next_us
+                self._t_next_us = now
             while self._t_next_us <= now:
                 if self._armed and self._t_next_us - self._last_feed_us >= self._watchdog_us:
                     self._expire(self._t_next_us, out)

@@ -474,3 +474,27 @@ def test_a_plant_the_config_report_cannot_describe_is_refused(change, match):
 def test_tick_period_bounds_must_make_sense():
     with pytest.raises(ValueError, match="tick periods"):
         DeviceCore(IntegratorPlant(), min_tick_period_us=2000, max_tick_period_us=1000)
+
+
+@pytest.mark.parametrize("late_us", [600, 2500])
+def test_an_emulator_scheduled_late_slips_its_clock_instead_of_bursting(late_us):
+    """A rig's timer is never late; an emulator process can be. Without slipping, a device
+    polled late sends every overdue tick at once; slipping, it ticks once, now, the next
+    tick a whole period later, and counts the slip."""
+    burst, slipping = Rig(), Rig(slip_when_late=True)
+    for rig in (burst, slipping):
+        rig.ready()
+        rig.arm()
+        assert len(samples(rig.at(1000))) == 1
+    due = 2000
+    late = samples(burst.at(due + late_us))
+    assert len(late) == 1 + late_us // 1000  # every overdue tick, back to back
+    late = samples(slipping.at(due + late_us))
+    assert len(late) == 1 and late[0].t_us == due + late_us
+    assert slipping.device.slips == 1 and slipping.device.slipped_us == late_us
+    assert samples(slipping.at(due + late_us + 999)) == []
+    (nxt,) = samples(slipping.at(due + late_us + 1000))
+    assert nxt.seq == (late[0].seq + 1) & 0xFFFF and nxt.t_us == due + late_us + 1000
+    # A little late (under half a period) is not a slip: the tick keeps its time.
+    (on,) = samples(slipping.at(due + late_us + 2000 + 400))
+    assert on.t_us == due + late_us + 2000 and slipping.device.slips == 1

@@ -70,10 +70,20 @@ def test_kill_9_of_a_realtime_dry_run_is_recovered_up_to_one_second_before(tmp_p
     sample = rec.columns("/trms/sample")
     control = rec.columns("/trms/control")
     ticks = sample["tick"]
-    assert len(ticks) == len(control["cmd_main_mv"]) > 8000  # ~10 s of a 1 kHz run
+    assert len(ticks) == len(control["cmd_main_mv"])
     assert np.all(np.diff(ticks.astype(np.int64)) > 0)
-    # Tick k is logged at t0 + k ms of wall time: every tick older than 1 s before the kill
-    # must be there, i.e. the newest recovered tick is at most 1 s older than the kill.
-    assert (killed_at_ns - int(sample["log_time_ns"][-1])) / 1e9 < 1.0
+    # No hole: every tick from the first to the last recovered one is there, but for the
+    # ones the host itself counted as missed.
+    missed = sample["missed_ticks"].astype(np.int64)
+    assert len(ticks) + missed[-1] - missed[0] == int(ticks[-1]) - int(ticks[0]) + 1
+    # The host ran about 10 s of wall time before the kill (fewer ticks where the
+    # emulator's clock slipped).
+    assert int(sample["t_host_us"][-1]) / 1e6 > 9.0
+    # Every tick the host received more than 1 s before the kill must be there. Tick k is
+    # logged at t0 + k ms (scenario time, which falls behind the wall clock when the
+    # emulator's clock slips); t_host_us is when the host received it, counted from t0.
+    t0_ns = int(sample["log_time_ns"][0]) - int(ticks[0]) * 1_000_000
+    received_ns = t0_ns + int(sample["t_host_us"][-1]) * 1000
+    assert (killed_at_ns - received_ns) / 1e9 < 1.0
     # And the config came along: a replay of the recovered file reproduces its commands.
     assert main(["replay", str(fixed), "--verify"]) == 0

@@ -125,7 +125,12 @@ def test_free_run_emulator_keeps_its_rate_flags_stale_ticks_and_its_watchdog_fir
     assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))  # one sample per tick
     # Fed last by the ARM, at most one tick before the first armed tick: it expires at the
     # first tick at least 20 ms after that, and that tick is already at 0 V.
-    assert 19_000 <= fault.t_us - armed[0].t_us <= 21_000
+    # The watchdog fires at the first tick 20 ms after the last feed: within one tick
+    # spacing of it. That is 1 ms, or more where the emulator's clock slipped (it was
+    # scheduled late; protocol.md §7.2), which the samples' device times show.
+    window = [m for m in armed if m.t_us <= fault.t_us] + [fault]
+    spacing = max(b.t_us - a.t_us for a, b in zip(window, window[1:]))
+    assert 19_000 <= fault.t_us - armed[0].t_us <= 20_000 + max(spacing, 1000)
     assert (fault.u_tail_mv, fault.u_main_mv) == (0, 0) and fault.status & Status.WATCHDOG
     assert emu.stop(signal.SIGINT)[0] == 0
 

@@ -335,3 +335,37 @@ def test_real_time_settings_take_effect_before_arm_and_the_rig_watchdog_holds():
     assert "memory locked" in res.scheduling or "memory not locked" in res.scheduling
     assert ran_to_the_end(res.trace.n, 500)
     assert os.sched_getscheduler(0) == os.SCHED_OTHER  # undone after the run
+
+
+def test_a_device_clock_slip_is_counted_apart_from_missed_ticks():
+    """An emulator scheduled late slips its clock (DeviceCore.slip_when_late) instead of
+    bursting; the host reports it as the device's lateness (device_slips, device_slip_ms),
+    not as ticks it missed."""
+    import time as _time
+
+    from drivers.device import DeviceCore
+    from hil.runtime.runner import Runner
+    from hil.runtime.transport import DeviceTransport
+    from hil.sim_device import TrmsPlantPort
+
+    cfg = load_config(SIM1, ["scenario.duration_s=0.3", "runtime.watchdog_ms=100",
+                             "runtime.rt_priority=0", "runtime.lock_memory=false"])
+    device = DeviceCore(TrmsPlantPort.from_config(cfg), slip_when_late=True,
+                        min_tick_period_us=1000, max_tick_period_us=1000)
+    runner = Runner(cfg, DeviceTransport(device, virtual=False))
+    tick = runner.pipe.tick
+
+    def slow_once(k, *args, **kwargs):
+        if k == 100:
+            _time.sleep(0.004)  # this process (and so the device in it) is 4 ms late
+        return tick(k, *args, **kwargs)
+
+    runner.pipe.tick = slow_once
+    res = runner.run()
+    assert res.failure is None, res.failure
+    # The host sees the slips of the armed stream (the device also slips before the ARM).
+    assert 1 <= res.device_slips <= device.slips
+    assert res.device_slip_us >= 3000
+    assert res.missed_ticks == 0
+    rep = res.report([], cfg["plant.input_limit_v"], cfg.name)
+    assert rep["timing"]["device_slips"] == res.device_slips

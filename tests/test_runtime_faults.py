@@ -321,3 +321,30 @@ def test_a_latched_fault_is_cleared_only_when_asked():
     assert cleared.failure is None and cleared.trace.n > 0
     assert any(e[2] == "clear_faults" for e in cleared.events)
     assert not first.core.faults
+
+
+@pytest.mark.parametrize("lost", ["ARM", "DISARM"])
+def test_a_lost_reply_to_arm_or_disarm_is_asked_again(lost):
+    """protocol.md: a lost reply leaves its request unanswered, so the host asks again. The
+    device's answer to the first ARM (or DISARM) is lost here; the run must still arm (and
+    the safe stop still be acknowledged)."""
+    from drivers.codec import TO_HOST, Ack, Deframer, MsgType
+
+    run = InProcessRun("inproc://emulator?mode=free-run", [*WATCHDOG_SLACK], duration_s=0.3)
+    receive = run.device.receive
+    dropped = []
+
+    def lossy(data, now_us):
+        out = receive(data, now_us)
+        acks = [m for m in Deframer(TO_HOST).feed(out) if type(m) is Ack]
+        if not dropped and any(a.ref_type == MsgType[lost] for a in acks):
+            dropped.append(out)
+            return b""
+        return out
+
+    run.device.receive = lossy
+    res = run.run()
+    assert dropped, "the reply was never lost: the test did not test anything"
+    assert res.failure is None, res.failure
+    assert ran_to_the_end(res.trace.n, 300)
+    assert res.safe_stop == ACKED

@@ -65,6 +65,8 @@ class RunResult:
     compute_us: np.ndarray
     missed_ticks: int = 0
     stale_commands: int = 0
+    device_slips: int = 0
+    device_slip_us: int = 0
     samples_lost: int = 0
     link: dict = field(default_factory=dict)
     device: dict = field(default_factory=dict)
@@ -84,6 +86,8 @@ class RunResult:
             "compute_us_p50": _pct(self.compute_us[:n], 50),
             "compute_us_p99": _pct(self.compute_us[:n], 99),
             "missed_ticks": self.missed_ticks, "stale_commands": self.stale_commands,
+            "device_slips": self.device_slips,
+            "device_slip_ms": round(self.device_slip_us / 1000, 1),
             "scheduling": self.scheduling,
         }
         rep["link"] = dict(self.link)
@@ -160,11 +164,21 @@ class Runner:
 
     # --- the session -----------------------------------------------------------------------
 
-    def _exchange_until(self, ok: Callable[[], bool], what: str, timeout_s: float) -> None:
-        """Read and feed until ``ok()`` or the session is refused/lost, or ``timeout_s``."""
+    def _exchange_until(self, ok: Callable[[], bool], what: str, timeout_s: float,
+                        resend: Callable[[], bytes] | None = None) -> None:
+        """Read and feed until ``ok()`` or the session is refused/lost, or ``timeout_s``.
+
+        ``resend``: the request again (a lost reply leaves it unanswered, protocol.md §13),
+        sent each quarter of ``timeout_s`` without an answer.
+        """
         end = time.monotonic() + timeout_s
+        again = time.monotonic() + timeout_s / 4
         s = self.session
         while not ok():
+            if resend is not None and time.monotonic() >= again and s.state not in (
+                    LinkState.REFUSED, LinkState.LOST, LinkState.FAULTED):
+                again = time.monotonic() + timeout_s / 4
+                self.transport.write(resend())
             if s.state in (LinkState.REFUSED, LinkState.LOST, LinkState.FAULTED):
                 raise RunError(f"{what}: {s.reason}")
             if s.last_nack is not None and s.state in (LinkState.OPEN, LinkState.READY) \
@@ -181,7 +195,8 @@ class Runner:
         self._set_phase("handshake")
         tr.write(s.hello())
         self._exchange_until(lambda: s.state is LinkState.OPEN, "handshake",
-                             self.handshake_timeout_s)
+                             self.handshake_timeout_s,
+                             resend=lambda: s.hello() if s.identity is None else b"")
         ident = s.identity
         self.result.device = {
             "proto": f"{ident.proto_major}.{ident.proto_minor}",
@@ -198,10 +213,11 @@ class Runner:
         self._set_phase("configure")
         rate = self.cfg["scenario.rate_hz"]
         period_us = int(round(1e6 / rate))
-        tr.write(s.configure(period_us, self.watchdog_us,
-                             int(round(self.cfg["plant.input_limit_v"] * 1000))))
+        limit_mv = int(round(self.cfg["plant.input_limit_v"] * 1000))
+        tr.write(s.configure(period_us, self.watchdog_us, limit_mv))
         self._exchange_until(lambda: s.state is LinkState.READY, "configure",
-                             self.handshake_timeout_s)
+                             self.handshake_timeout_s,
+                             resend=lambda: s.configure(period_us, self.watchdog_us, limit_mv))
         rep = s.config
         if rep.tick_period_us != period_us:
             raise RunError(f"configure: the device runs at {rep.tick_period_us} µs per tick, "
@@ -225,7 +241,8 @@ class Runner:
             self._event("warning", "clear_faults", f"clearing the device's latched faults "
                         f"0x{s.identity.faults:04x} as asked (--clear-faults)")
         tr.write(s.arm(clear_faults=self.clear_faults))
-        self._exchange_until(lambda: s.state is LinkState.ARMED, "arm", self.handshake_timeout_s)
+        self._exchange_until(lambda: s.state is LinkState.ARMED, "arm", self.handshake_timeout_s,
+                             resend=lambda: s.arm(clear_faults=self.clear_faults))
         if self._lockstep and s.last_sample is not None:
             # A lockstep device ticks on the command answering its last sample.
             tr.write(s.command(s.last_sample.seq, 0, 0))
@@ -245,16 +262,21 @@ class Runner:
                     s.last_sample.seq if s.last_sample is not None else 0)
                 tr.write(s.command(ref, 0, 0))
                 tr.write(s.disarm())
-                disarm_seq = s.last_seq
+                disarm_seqs = {s.last_seq}
                 outcome = "commanded 0 V and DISARM; no acknowledgement"
                 end = time.monotonic() + 0.2
+                again = time.monotonic() + 0.05
                 while time.monotonic() < end:
-                    # The ACK of this DISARM, not a state: a lost session (a reboot, a
+                    # The ACK of a DISARM we sent, not a state: a lost session (a reboot, a
                     # loopback port) is not armed either, and acknowledged nothing.
-                    if any(type(m) is Ack and m.ref_seq == disarm_seq
+                    if any(type(m) is Ack and m.ref_seq in disarm_seqs
                            for m in s.feed(tr.read(0.02))):
                         outcome = "commanded 0 V and DISARM; the device acknowledged"
                         break
+                    if time.monotonic() >= again:  # a lost frame either way: again
+                        again = time.monotonic() + 0.05
+                        tr.write(s.disarm())
+                        disarm_seqs.add(s.last_seq)
         except Exception as exc:  # the link is gone: the device watchdog takes over
             outcome = (f"commanded 0 V and DISARM as far as the link allowed ({exc}); the "
                        "device's watchdog zeroes the outputs")
@@ -353,6 +375,9 @@ class Runner:
         last_rx = time.monotonic()
         lockstep = self._lockstep
         period_ns = round(Ts * 1e9)
+        period_us = round(Ts * 1e6)
+        slip_us = period_us  # a device's ticks are exactly one period apart unless it slips
+        last_t_us = None
         wake = None  # free-run: when the next sample is due, less a margin (s from now)
         while True:
             data = tr.read(timeout, wake)
@@ -416,6 +441,13 @@ class Runner:
             if lockstep:
                 late_ns = 0
             else:
+                if not missed and last_t_us is not None and \
+                        sample.t_us - last_t_us > slip_us:
+                    # The device's clock slipped (an emulator scheduled late ticks once, late,
+                    # instead of bursting): its lateness, not the host's.
+                    res.device_slips += 1
+                    res.device_slip_us += sample.t_us - last_t_us - period_us
+                last_t_us = sample.t_us
                 offset = t_rx - sample.t_us * 1000
                 if min_offset is None or offset < min_offset:
                     min_offset = offset
