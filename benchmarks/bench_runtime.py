@@ -4,7 +4,8 @@
   1 kHz, the emulator spawned on a pty, recording on), simulated seconds per wall-clock second
   of the whole command, process start-up included. Median of 3.
 - ``realtime_dryrun``: one real-time ``hil dry-run configs/paper_sim1.yaml`` (60 s, 1 kHz,
-  free-run emulator on a pty): ticks, missed ticks, lateness p50/p99/p99.9 from its report.
+  free-run emulator on a pty): ticks, missed ticks, lateness p50/p99/p99.9 from its report,
+  and the emulator's clock slips (its own lateness, counted apart) and the scheduling.
 - ``replay_realtime_factor``: ``hil replay --verify`` of a 60 s ``hil simulate`` recording,
   simulated seconds per wall-clock second of the replay loop (median of 3), and whether it
   verified.
@@ -49,6 +50,8 @@ def realtime_dryrun() -> dict:
     return {"ticks": rep["ticks"], "missed_ticks": t["missed_ticks"],
             "missed_fraction": round(t["missed_ticks"] / max(rep["ticks"], 1), 5),
             "stale_commands": t["stale_commands"],
+            "device_slips": t["device_slips"], "device_slip_ms": t["device_slip_ms"],
+            "scheduling": t["scheduling"],
             "lateness_us_p50": t["lateness_us_p50"], "lateness_us_p99": t["lateness_us_p99"],
             "lateness_us_p999": t["lateness_us_p999"]}
 
