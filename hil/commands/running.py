@@ -50,13 +50,14 @@ def _sigterm(signum, frame):
     raise KeyboardInterrupt("SIGTERM")
 
 
-class _Opening:
+class _OpenInBackground:
     """A backend being opened in a thread, while this one opens the recording.
 
     An emulator child takes about 0.4 s to serve (its interpreter starts and imports), the
     recording's writer process about 0.2 s; side by side, a fast dry run starts that much
     sooner. Waiting for the child is a ``select``, so the two hardly share the GIL.
-    ``open_backend`` is what :func:`hil.runtime.backends.begin_backend` returns.
+    ``open_backend`` finishes the opening (for a dry run, ``Opening.open`` of what
+    :func:`hil.runtime.backends.begin_backend` began in the main thread).
     """
 
     def __init__(self, open_backend: Callable[[], Backend]):
@@ -96,7 +97,7 @@ def execute(cfg: Config, url: str, open_backend: Callable[[], Backend], args,
         raise UsageError("sensors.ideal: true needs the true plant state, which only hil "
                          "simulate has; a device reports encoder and tacho counts")
     progress = _Progress(cfg, sys.stderr) if sys.stderr.isatty() and not args.json else None
-    opening = _Opening(open_backend)
+    opening = _OpenInBackground(open_backend)
     rec = path = None
     try:
         if not args.no_record:

@@ -175,15 +175,14 @@ class Runner:
         again = time.monotonic() + timeout_s / 4
         s = self.session
         while not ok():
-            if resend is not None and time.monotonic() >= again and s.state not in (
-                    LinkState.REFUSED, LinkState.LOST, LinkState.FAULTED):
-                again = time.monotonic() + timeout_s / 4
-                self.transport.write(resend())
             if s.state in (LinkState.REFUSED, LinkState.LOST, LinkState.FAULTED):
                 raise RunError(f"{what}: {s.reason}")
             if s.last_nack is not None and s.state in (LinkState.OPEN, LinkState.READY) \
                     and s.reason:
                 raise RunError(f"{what}: {s.reason}")
+            if resend is not None and time.monotonic() >= again:
+                again = time.monotonic() + timeout_s / 4
+                self.transport.write(resend())
             left = end - time.monotonic()
             if left <= 0:
                 raise LinkLost(f"{what}: no answer from the device within "
