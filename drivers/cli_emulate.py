@@ -26,9 +26,15 @@ __all__ = ["add_parser", "run"]
 
 _INTEGRATOR_TICK_US = 1000
 LOCKSTEP_SPIN_S = 0.002
-"""How long a lockstep pty emulator polls for the next command before it sleeps (s)."""
+"""How long a lockstep pty emulator polls for the next command before it sleeps (s), where
+idle CPUs may halt. Where they poll (a 0 µs CPU latency request) it sleeps at once: the
+kernel worker that moves the command's bytes then runs on its CPU straight away (measured:
+a 60 s fast dry run in 2.9 s instead of 5.5 s)."""
 DEADLINE_SPIN_US = 300
-"""A free-run pty emulator wakes this long before each tick and polls until it (µs)."""
+"""A free-run pty emulator wakes this long before each tick and polls until it (µs), where
+idle CPUs may halt (they wake a median 80 µs late on this project's VM)."""
+DEADLINE_SPIN_POLLING_US = 150
+"""The same where idle CPUs poll (they wake a median 23 µs and at p99 about 50 µs late)."""
 
 
 def add_parser(sub) -> None:
@@ -66,20 +72,23 @@ def add_parser(sub) -> None:
         p.set_defaults(func=run, fake=fake)
 
 
-def _plant(args) -> tuple[PlantPort, int, str, int]:
-    """The plant, its tick period (µs), a description and the real-time priority to serve
-    it at (``runtime.rt_priority``; 0 for the stand-in plant)."""
+def _plant(args) -> tuple[PlantPort, int, str, int, int | None]:
+    """The plant, its tick period (µs), a description, the real-time priority to serve it at
+    (``runtime.rt_priority``; 0 for the stand-in plant) and the CPU latency to request
+    (``runtime.cpu_latency_us``; ``None``: none)."""
     if args.plant == "integrator":
         if args.config is not None or args.overrides:
             raise UsageError("--plant integrator takes no CONFIG or --set")
         plant = IntegratorPlant(tick_period_s=_INTEGRATOR_TICK_US / 1e6)
-        return plant, _INTEGRATOR_TICK_US, "double-integrator plant", 0
+        return plant, _INTEGRATOR_TICK_US, "double-integrator plant", 0, None
     from hil.config import load_config
     from hil.sim_device import TrmsPlantPort
 
     cfg = load_config(args.config, args.overrides)
+    latency = cfg["runtime.cpu_latency_us"]
     return (TrmsPlantPort.from_config(cfg), round(cfg.sample_time_s * 1e6),
-            f"TRMS plant of {cfg.name}", cfg["runtime.rt_priority"])
+            f"TRMS plant of {cfg.name}", cfg["runtime.rt_priority"],
+            latency if latency >= 0 else None)
 
 
 def run(args) -> int:
@@ -91,7 +100,7 @@ def run(args) -> int:
         exit_with_parent(args.exit_with_parent, signal.SIGTERM)
     if args.tcp is not None and not 0 <= args.tcp <= 65535:
         raise UsageError(f"--tcp {args.tcp}: a port is within 0..65535")
-    plant, tick_us, what, rt_priority = _plant(args)
+    plant, tick_us, what, rt_priority, cpu_latency = _plant(args)
     options = dict(lockstep=args.lockstep, min_tick_period_us=tick_us,
                    max_tick_period_us=tick_us)
     device: Endpoint
@@ -132,19 +141,24 @@ def run(args) -> int:
         mode = "lockstep" if args.lockstep else "free-run"
         print(f"hil {name}: {mode} device, {what}, {tick_us} µs ticks, on {where} "
               "(Ctrl-C to stop)", file=sys.stderr, flush=True)
-        # A lockstep emulator on a pty spins between commands: it answers at once instead of
-        # a wake-up later (a busy core, but lockstep is "as fast as possible" anyway).
         pty = args.tcp is None
         # A free-running device keeps real time, as the rig's microcontroller does: at
         # SCHED_FIFO (where allowed) no other process delays its ticks. Lockstep time is
-        # virtual and needs no priority.
-        with realtime(0 if args.lockstep else rt_priority, lock_memory=not args.lockstep) \
-                as scheduling:
-            if "refused" in scheduling:
+        # virtual and needs no priority. Either way idle CPUs poll rather than halt while it
+        # serves (the CPU latency request): a halted CPU wakes late.
+        with realtime(0 if args.lockstep else rt_priority, lock_memory=not args.lockstep,
+                      cpu_latency_us=cpu_latency) as scheduling:
+            if scheduling.refused:
                 print(f"hil {name}: {scheduling}", file=sys.stderr, flush=True)
+            # Where idle CPUs may halt, a lockstep emulator on a pty spins between commands
+            # (it answers at once instead of a wake-up later) and a free-running one spins
+            # into each tick. Where they poll, sleeping is as quick and leaves the CPU to the
+            # kernel worker that carries the pty's bytes.
+            polls = scheduling.idle_polls
             serve(device, link, stop_r,
-                  spin_s=LOCKSTEP_SPIN_S if args.lockstep and pty else 0.0,
-                  deadline_spin_us=DEADLINE_SPIN_US if not args.lockstep and pty else 0)
+                  spin_s=LOCKSTEP_SPIN_S if args.lockstep and pty and not polls else 0.0,
+                  deadline_spin_us=0 if args.lockstep or not pty else
+                  DEADLINE_SPIN_POLLING_US if polls else DEADLINE_SPIN_US)
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)

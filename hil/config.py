@@ -325,6 +325,12 @@ SCHEMA: dict = {
                               lo=0, hi=99, integer=True),
         "lock_memory": Bool(True, "lock the loop's memory (mlockall) while it runs, where "
                             "the OS allows it: no page faults in a tick"),
+        "cpu_latency_us": Number(0, "CPU latency request (PM QoS, /dev/cpu_dma_latency) "
+                                 "held while the loop or an emulator runs: idle CPUs poll "
+                                 "instead of halting, so a sample's wake-ups are not late "
+                                 "(a halted virtual CPU wakes up to ms late); -1: make no "
+                                 "request. Where the OS refuses it the run goes on, with a "
+                                 "warning", lo=-1, integer=True),
     },
     "limits": {
         "yaw_deg": Vector([-170.0, 170.0], "soft limits of yaw (deg): outside, the run aborts"),

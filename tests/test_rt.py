@@ -1,4 +1,5 @@
-"""Process settings for real-time runs: SCHED_FIFO and locked memory, and their undoing."""
+"""Process settings for real-time runs: SCHED_FIFO, locked memory and the CPU latency request,
+and their undoing."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import sys
 
 import pytest
 
-from hil.runtime.rt import realtime
+from hil.runtime.rt import CPU_LATENCY_DEVICE, cpu_latency_in_force, cpu_latency_request, realtime
 
 linux = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="Linux scheduler")
 
@@ -17,7 +18,8 @@ linux = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="Linux s
 def test_priority_zero_keeps_the_normal_scheduler():
     before = os.sched_getscheduler(0)
     with realtime(0, lock_memory=False) as what:
-        assert what == "normal"
+        assert str(what) == "normal" and not what.fifo and not what.refused
+        assert what.cpu_latency_us is None and not what.idle_polls
         assert os.sched_getscheduler(0) == before
 
 
@@ -25,22 +27,24 @@ def test_priority_zero_keeps_the_normal_scheduler():
 def test_fifo_is_in_force_inside_and_undone_after_or_the_refusal_is_named():
     with realtime(30, lock_memory=False) as what:
         policy = os.sched_getscheduler(0) & ~os.SCHED_RESET_ON_FORK
-        if what.startswith("SCHED_FIFO"):
+        assert what.fifo == str(what).startswith("SCHED_FIFO 30")
+        if what.fifo:
             assert policy == os.SCHED_FIFO and os.sched_getparam(0).sched_priority == 30
             # A child (the recording's writer) starts under the normal scheduler.
             out = subprocess.run([sys.executable, "-c", "import os; print(os."
                                   "sched_getscheduler(0))"], capture_output=True, text=True)
             assert int(out.stdout) == os.SCHED_OTHER
         else:
-            assert "refused" in what and policy == os.SCHED_OTHER
+            assert what.refused and "refused" in str(what) and policy == os.SCHED_OTHER
     assert os.sched_getscheduler(0) == os.SCHED_OTHER
 
 
 @linux
 def test_memory_lock_is_reported_and_released():
     with realtime(0, lock_memory=True) as what:
-        locked = "memory locked" in what
-        assert locked or "memory not locked" in what
+        locked = "memory locked" in str(what)
+        assert locked == what.memory_locked
+        assert locked or "memory not locked" in str(what)
         vmlck = _vm_locked_kb()
         assert (vmlck > 0) == locked
     assert _vm_locked_kb() == 0
@@ -51,3 +55,58 @@ def _vm_locked_kb() -> int:
         if line.startswith("VmLck:"):
             return int(line.split()[1])
     return 0
+
+
+def _latency_request_allowed() -> bool:
+    return os.access(CPU_LATENCY_DEVICE, os.W_OK) and cpu_latency_in_force() is not None
+
+
+@linux
+def test_the_cpu_latency_request_holds_inside_and_is_dropped_after_or_the_refusal_is_named():
+    before = cpu_latency_in_force()
+    with realtime(0, lock_memory=False, cpu_latency_us=0) as what:
+        if what.cpu_latency_us is not None:
+            assert str(what) == "normal, CPU latency 0 µs" and what.idle_polls
+            assert not what.refused
+            assert cpu_latency_in_force() == 0  # the kernel keeps to it while we hold it
+        else:
+            assert what.refused and "CPU latency request refused" in str(what)
+            assert not what.idle_polls
+    assert cpu_latency_in_force() == before
+
+
+@linux
+@pytest.mark.skipif(not _latency_request_allowed(), reason="needs write access to "
+                    f"{CPU_LATENCY_DEVICE} (root)")
+def test_a_latency_request_above_zero_is_held_but_idle_cpus_may_still_halt():
+    before = cpu_latency_in_force()
+    with realtime(0, lock_memory=False, cpu_latency_us=min(before, 20)) as what:
+        assert what.cpu_latency_us == min(before, 20) and not what.idle_polls
+        assert cpu_latency_in_force() == min(before, 20)
+    assert cpu_latency_in_force() == before
+
+
+@linux
+@pytest.mark.skipif(not _latency_request_allowed(), reason="needs write access to "
+                    f"{CPU_LATENCY_DEVICE} (root)")
+def test_a_killed_process_drops_its_latency_request():
+    """The request lives in an open file: SIGKILL closes it, so nothing is left behind."""
+    before = cpu_latency_in_force()
+    child = subprocess.Popen([sys.executable, "-c", "import sys, time\n"
+                              "from hil.runtime.rt import realtime\n"
+                              "with realtime(0, False, 0) as w:\n"
+                              "    print(w.cpu_latency_us, flush=True); time.sleep(60)"],
+                             stdout=subprocess.PIPE, text=True)
+    try:
+        assert child.stdout.readline().strip() == "0"
+        assert cpu_latency_in_force() == 0
+    finally:
+        child.kill()
+        child.wait()
+    assert cpu_latency_in_force() == before
+
+
+def test_a_latency_device_that_cannot_be_opened_is_a_named_refusal(tmp_path):
+    fd, what = cpu_latency_request(0, str(tmp_path / "no-such-device"))
+    assert fd is None
+    assert what == "CPU latency request refused (No such file or directory)"

@@ -9,6 +9,7 @@ import io
 import json
 import os
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -326,6 +327,9 @@ def test_real_time_settings_take_effect_before_arm_and_the_rig_watchdog_holds():
     watchdog (seen in the record_us_per_tick benchmark). With the rig's watchdog, a
     free-running device and the default settings, a run must end cleanly, with the loop
     under the settings the report names."""
+    from hil.runtime.rt import cpu_latency_in_force
+
+    latency_before = cpu_latency_in_force()
     run = InProcessRun("inproc://emulator?mode=free-run", ["runtime.watchdog_ms=20"],
                        duration_s=0.5)
     res = run.run()
@@ -333,8 +337,11 @@ def test_real_time_settings_take_effect_before_arm_and_the_rig_watchdog_holds():
     assert run.core.faults == 0
     assert run.result.scheduling.startswith(("SCHED_FIFO 50", "normal (SCHED_FIFO refused"))
     assert "memory locked" in res.scheduling or "memory not locked" in res.scheduling
+    assert res.scheduling.endswith(("CPU latency 0 µs", "CPU latency request refused "
+                                    "(Permission denied)"))
     assert ran_to_the_end(res.trace.n, 500)
     assert os.sched_getscheduler(0) == os.SCHED_OTHER  # undone after the run
+    assert cpu_latency_in_force() in (None, latency_before)  # the request was dropped
 
 
 def test_a_device_clock_slip_is_counted_apart_from_missed_ticks():
@@ -369,3 +376,47 @@ def test_a_device_clock_slip_is_counted_apart_from_missed_ticks():
     assert res.missed_ticks == 0
     rep = res.report([], cfg["plant.input_limit_v"], cfg.name)
     assert rep["timing"]["device_slips"] == res.device_slips
+
+
+def test_the_loop_holds_the_cpu_latency_request_while_it_runs_and_minus_one_makes_none():
+    """runtime.cpu_latency_us = 0 (the default): idle CPUs poll while the loop runs (where
+    the OS allows the request), and not after; -1: no request at all."""
+    from hil.runtime.rt import cpu_latency_in_force
+
+    before = cpu_latency_in_force()
+    seen = {}
+    for value in ("0", "-1"):
+        run = InProcessRun("inproc://emulator?mode=free-run",
+                           ["runtime.rt_priority=0", "runtime.lock_memory=false",
+                            f"runtime.cpu_latency_us={value}"], duration_s=0.2)
+        run.on_tick_k(100, lambda v=value: seen.__setitem__(v, cpu_latency_in_force()))
+        res = run.run()
+        assert res.failure is None, res.failure
+        if value == "-1":
+            assert res.scheduling == "normal"
+            assert seen[value] == before
+        elif "refused" not in res.scheduling:
+            assert res.scheduling == "normal, CPU latency 0 µs"
+            assert seen[value] == 0
+        assert cpu_latency_in_force() == before
+
+
+def test_a_serving_emulator_holds_the_cpu_latency_request_until_it_stops():
+    from hil.runtime.rt import CPU_LATENCY_DEVICE, cpu_latency_in_force
+
+    before = cpu_latency_in_force()
+    if before is None or not os.access(CPU_LATENCY_DEVICE, os.W_OK):
+        pytest.skip(f"needs write access to {CPU_LATENCY_DEVICE} (root)")
+    emulator = Child("emulate", "--pty", SIM1)
+    try:
+        assert emulator.first_line().startswith("/dev/")
+        end = time.monotonic() + 5
+        while cpu_latency_in_force() != 0 and time.monotonic() < end:
+            time.sleep(0.01)
+        assert cpu_latency_in_force() == 0
+        emulator.proc.terminate()
+        code, _, err = emulator.wait(10)
+        assert code == 0, err
+    finally:
+        emulator.kill()
+    assert cpu_latency_in_force() == before

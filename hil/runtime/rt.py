@@ -6,6 +6,12 @@ removes it. A full garbage collection with many objects takes 130–180 ms: coll
 before the loop and keep the collector off while it runs (the loop allocates no cycles).
 SCHED_FIFO lets the loop preempt every normal process the moment its sample arrives (as
 ros2_control runs its loop), and locked memory keeps page faults out of it.
+
+A CPU latency request of 0 µs (PM QoS, ``/dev/cpu_dma_latency``, as cyclictest holds one)
+keeps idle CPUs polling instead of halting while the run lasts. An idle CPU that halted wakes
+late: a C-state exit on a PC, and on a VM the hypervisor's wake-up of the virtual CPU, which
+was measured here at a median 80 µs and at 2–4 ms once a thousand times. Every sample crosses
+a pty through a kernel worker woken on some CPU, so one such wake-up turns into a missed tick.
 """
 
 from __future__ import annotations
@@ -15,10 +21,13 @@ import ctypes
 import ctypes.util
 import gc
 import os
+import struct
 import sys
 from collections.abc import Iterator
+from dataclasses import dataclass
 
-__all__ = ["set_timer_slack_ns", "exit_with_parent", "quiet_gc", "realtime"]
+__all__ = ["set_timer_slack_ns", "exit_with_parent", "quiet_gc", "realtime", "Realtime",
+           "cpu_latency_request", "cpu_latency_in_force"]
 
 _PR_SET_PDEATHSIG = 1
 _PR_SET_TIMERSLACK = 29
@@ -73,15 +82,77 @@ def _libc():
     return ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
 
 
+CPU_LATENCY_DEVICE = "/dev/cpu_dma_latency"
+
+
+def cpu_latency_request(latency_us: int,
+                        device: str = CPU_LATENCY_DEVICE) -> tuple[int | None, str]:
+    """Ask the kernel to keep every CPU's wake-up latency at most ``latency_us`` (PM QoS).
+
+    Returns ``(fd, what)``: the request holds while ``fd`` stays open (close it to drop the
+    request; the kernel drops it too when the process dies, however it dies), or ``None``
+    and the reason it was refused. The device is root's by default.
+    """
+    try:
+        fd = os.open(device, os.O_WRONLY | os.O_CLOEXEC)
+    except OSError as exc:
+        return None, f"CPU latency request refused ({exc.strerror or exc})"
+    try:
+        os.write(fd, struct.pack("=i", latency_us))
+    except OSError as exc:
+        os.close(fd)
+        return None, f"CPU latency request refused ({exc.strerror or exc})"
+    return fd, f"CPU latency {latency_us} µs"
+
+
+def cpu_latency_in_force(device: str = CPU_LATENCY_DEVICE) -> int | None:
+    """The CPU latency the kernel currently keeps to (µs; 2000000000: none), or ``None``
+    where it cannot be read."""
+    try:
+        with open(device, "rb") as f:
+            return struct.unpack("=i", f.read(4))[0]
+    except (OSError, struct.error):
+        return None
+
+
+@dataclass(frozen=True)
+class Realtime:
+    """What :func:`realtime` put in force; ``str()`` gives it in words."""
+
+    text: str
+    fifo: bool = False
+    memory_locked: bool = False
+    cpu_latency_us: int | None = None
+    """The CPU latency request held (µs), ``None``: none."""
+
+    @property
+    def idle_polls(self) -> bool:
+        """Idle CPUs poll instead of halting (a 0 µs request): a sleeping process wakes
+        within tens of µs, so a loop need not spin before its deadline."""
+        return self.cpu_latency_us == 0
+
+    @property
+    def refused(self) -> bool:
+        """Something asked for was refused (worth a warning)."""
+        return "refused" in self.text or "not locked" in self.text
+
+    def __str__(self) -> str:
+        return self.text
+
+
 @contextlib.contextmanager
-def realtime(priority: int, lock_memory: bool = True) -> Iterator[str]:
-    """Run the body under SCHED_FIFO at ``priority`` (1-99) with memory locked, where the OS
-    allows it; yields what is in force, e.g. ``"SCHED_FIFO 50, memory locked"`` or
-    ``"normal (SCHED_FIFO refused: Operation not permitted)"``. Never raises for a refusal.
+def realtime(priority: int, lock_memory: bool = True,
+             cpu_latency_us: int | None = None) -> Iterator[Realtime]:
+    """Run the body under SCHED_FIFO at ``priority`` (1-99) with memory locked and a CPU
+    latency request of ``cpu_latency_us`` (``None``: none), where the OS allows them; yields
+    what is in force (:class:`Realtime`, in words e.g. ``"SCHED_FIFO 50, memory locked, CPU
+    latency 0 µs"`` or ``"normal (SCHED_FIFO refused: Operation not permitted)"``). Never
+    raises for a refusal.
 
     Children started inside run under the normal scheduler (``SCHED_RESET_ON_FORK``): the
     recording's writer must not compete with the loop at its priority. On the way out the
-    thread goes back to the normal scheduler and the memory is unlocked.
+    thread goes back to the normal scheduler, the memory is unlocked and the latency request
+    dropped.
     """
     parts: list[str] = []
     fifo = locked = False
@@ -105,9 +176,16 @@ def realtime(priority: int, lock_memory: bool = True) -> Iterator[str]:
                 parts.append(f"memory not locked ({os.strerror(ctypes.get_errno())})")
         except OSError:
             parts.append("memory not locked (no libc)")
+    qos_fd = None
+    if cpu_latency_us is not None and sys.platform.startswith("linux"):
+        qos_fd, what = cpu_latency_request(cpu_latency_us)
+        parts.append(what)
     try:
-        yield ", ".join(parts)
+        yield Realtime(", ".join(parts), fifo, locked,
+                       cpu_latency_us if qos_fd is not None else None)
     finally:
+        if qos_fd is not None:
+            os.close(qos_fd)
         if locked:
             _libc().munlockall()
         if fifo:

@@ -150,6 +150,7 @@ class Runner:
         self._last_ref = None
         self._stopped = False
         self._ended_in: str | None = None
+        self._spin_before_sample = True
 
     # --- events ----------------------------------------------------------------------------
 
@@ -340,10 +341,16 @@ class Runner:
         """
         live = not self._lockstep
         priority = self.cfg["runtime.rt_priority"] if live else 0
-        with realtime(priority, live and self.cfg["runtime.lock_memory"]) as what:
-            self.result.scheduling = what
-            if "refused" in what or "not locked" in what:
-                self._event("warning", "scheduling", what)
+        latency = self.cfg["runtime.cpu_latency_us"]
+        with realtime(priority, live and self.cfg["runtime.lock_memory"],
+                      latency if latency >= 0 else None) as what:
+            self.result.scheduling = str(what)
+            # Idle CPUs that poll wake a sleeping loop at once; a loop that spun before each
+            # sample instead would keep the kernel worker that delivers a tty's bytes off
+            # its CPU (it runs under the normal scheduler).
+            self._spin_before_sample = not what.idle_polls
+            if what.refused:
+                self._event("warning", "scheduling", str(what))
             yield
 
     def _finish_counters(self) -> None:
@@ -378,6 +385,7 @@ class Runner:
         slip_us = period_us  # a device's ticks are exactly one period apart unless it slips
         last_t_us = None
         wake = None  # free-run: when the next sample is due, less a margin (s from now)
+        spin = self._spin_before_sample
         while True:
             data = tr.read(timeout, wake)
             t_rx = clock()
@@ -452,8 +460,9 @@ class Runner:
                     min_offset = offset
                 late_ns = offset - min_offset
                 # The next sample leaves the device one period after this one.
-                wake = (sample.t_us * 1000 + period_ns + min_offset - clock()) / 1e9 \
-                    - WAKE_MARGIN_S
+                if spin:
+                    wake = (sample.t_us * 1000 + period_ns + min_offset - clock()) / 1e9 \
+                        - WAKE_MARGIN_S
             si, ref, ureq = pipe.si, pipe.ref, pipe.ctl_state.u_requested
             rows[k] = (k * Ts, ref[0], ref[1], si[0], si[1], ureq[0], ureq[1],
                        mv_to_volts(mv[0]), mv_to_volts(mv[1]))
