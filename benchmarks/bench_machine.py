@@ -25,7 +25,7 @@ PERIOD_S = 0.001
 MARGIN_S = 0.0003
 
 
-def _wake_lateness(n: int = 3000) -> dict:
+def wake_lateness(n: int = 3000) -> dict:
     set_timer_slack_ns(1)
     late = np.empty(n)
     t0 = time.perf_counter() + 0.01
@@ -40,7 +40,7 @@ def _wake_lateness(n: int = 3000) -> dict:
     return {f"p{q:g}": round(float(np.percentile(late, q)), 1) for q in (50, 99, 99.9)}
 
 
-def _gaps(seconds: float = 10.0, threshold_ns: int = 1_000_000) -> dict:
+def spin_gaps(seconds: float = 10.0, threshold_ns: int = 1_000_000) -> dict:
     clock = time.monotonic_ns
     end = clock() + int(seconds * 1e9)
     last = clock()
@@ -64,13 +64,13 @@ def _both(probe, priority: int) -> dict:
 
 
 def wake_latency_us() -> dict:
-    return _both(_wake_lateness, 50)
+    return _both(wake_lateness, 50)
 
 
 def cpu_gaps() -> dict:
     # The normal scheduler: a SCHED_FIFO thread spinning for 10 s would be throttled by the
     # kernel's real-time bandwidth limit (50 ms of each second), which is not what we measure.
-    return _both(_gaps, 0)
+    return _both(spin_gaps, 0)
 
 
 BENCHMARKS = {
