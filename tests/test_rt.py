@@ -61,6 +61,11 @@ def _latency_request_allowed() -> bool:
     return os.access(CPU_LATENCY_DEVICE, os.W_OK) and cpu_latency_in_force() is not None
 
 
+needs_latency_device = pytest.mark.skipif(
+    not sys.platform.startswith("linux") or not _latency_request_allowed(),
+    reason=f"needs write access to {CPU_LATENCY_DEVICE} (root)")
+
+
 @linux
 def test_the_cpu_latency_request_holds_inside_and_is_dropped_after_or_the_refusal_is_named():
     before = cpu_latency_in_force()
@@ -75,9 +80,7 @@ def test_the_cpu_latency_request_holds_inside_and_is_dropped_after_or_the_refusa
     assert cpu_latency_in_force() == before
 
 
-@linux
-@pytest.mark.skipif(not _latency_request_allowed(), reason="needs write access to "
-                    f"{CPU_LATENCY_DEVICE} (root)")
+@needs_latency_device
 def test_a_latency_request_above_zero_is_held_but_idle_cpus_may_still_halt():
     before = cpu_latency_in_force()
     with realtime(0, lock_memory=False, cpu_latency_us=min(before, 20)) as what:
@@ -86,9 +89,7 @@ def test_a_latency_request_above_zero_is_held_but_idle_cpus_may_still_halt():
     assert cpu_latency_in_force() == before
 
 
-@linux
-@pytest.mark.skipif(not _latency_request_allowed(), reason="needs write access to "
-                    f"{CPU_LATENCY_DEVICE} (root)")
+@needs_latency_device
 def test_a_killed_process_drops_its_latency_request():
     """The request lives in an open file: SIGKILL closes it, so nothing is left behind."""
     before = cpu_latency_in_force()
