@@ -39,10 +39,13 @@ def test_kill_9_of_a_realtime_dry_run_is_recovered_up_to_one_second_before(tmp_p
     broken, fixed = tmp_path / "killed.mcap", tmp_path / "fixed.mcap"
     seed = secrets.randbelow(10**9)  # marks this run's processes (the emulator gets --set)
     marker = f"scenario.seed={seed}"
-    # A generous watchdog: this test is about the recording, not about a loaded machine.
+    # A generous watchdog and loss limit: this test is about the recording, not about a
+    # loaded machine (in one CI run the VM stalled the dry run for 83 ms at t = 2.6 s, and
+    # the default limit of 50 lost samples ended it before the kill).
     proc = subprocess.Popen(
         [sys.executable, "-m", "hil", "dry-run", str(ROOT / "configs" / "paper_sim1.yaml"),
-         "--set", marker, "--set", "runtime.watchdog_ms=500", "-o", str(broken), "--json"],
+         "--set", marker, "--set", "runtime.watchdog_ms=500",
+         "--set", "runtime.max_consecutive_lost_samples=1000", "-o", str(broken), "--json"],
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True, cwd=tmp_path)
     try:
         time.sleep(11.0)

@@ -78,16 +78,17 @@ def next_sample(port: serial.SerialBase, host: HostSession) -> Sample:
     return host.last_sample
 
 
-def handshake(port: serial.SerialBase, host: HostSession, watchdog_us: int = 2_000_000) -> None:
-    """HELLO, CONFIGURE, ARM. The long default watchdog keeps a stalled CI machine from
-    failing the round-trip tests; the watchdog test asks for the real one."""
+def handshake(port: serial.SerialBase, host: HostSession, watchdog_us: int = 2_000_000) -> list:
+    """HELLO, CONFIGURE, ARM; returns what arrived while arming. The long default watchdog
+    keeps a stalled CI machine from failing the round-trip tests; the watchdog test asks for
+    the real one."""
     port.write(host.hello())
     exchange(port, host, lambda: host.state is not LinkState.HELLO_SENT)
     assert host.state is LinkState.OPEN, host.reason
     port.write(host.configure(watchdog_us=watchdog_us))
     exchange(port, host, lambda: host.state is LinkState.READY)
     port.write(host.arm())
-    exchange(port, host, lambda: host.state is LinkState.ARMED)
+    return exchange(port, host, lambda: host.state is LinkState.ARMED)
 
 
 def test_lockstep_emulator_over_a_pty_answers_every_command_with_the_next_sample(spawn):
@@ -116,21 +117,24 @@ def test_free_run_emulator_keeps_its_rate_flags_stale_ticks_and_its_watchdog_fir
     emu = spawn("emulate", "--free-run", "--plant", "integrator")
     with serial.Serial(emu.where, timeout=1) as port:
         host = HostSession(0xE2)
-        handshake(port, host, watchdog_us=20_000)
+        arming = handshake(port, host, watchdog_us=20_000)
         got = exchange(port, host, lambda: bool(host.last_sample.status & Status.FAULT))
     armed = [s for s in got if type(s) is Sample and s.status & Status.ARMED]
     fault = host.last_sample
     assert armed and all(s.status & Status.STALE for s in armed)  # the host sent nothing
     seqs = [s.seq for s in got if type(s) is Sample]
     assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))  # one sample per tick
-    # Fed last by the ARM, at most one tick before the first armed tick: it expires at the
-    # first tick at least 20 ms after that, and that tick is already at 0 V.
-    # The watchdog fires at the first tick 20 ms after the last feed: within one tick
-    # spacing of it. That is 1 ms, or more where the emulator's clock slipped (it was
-    # scheduled late; protocol.md §7.2), which the samples' device times show.
+    # Fed last by the ARM, after the last unarmed tick and at most one tick before the first
+    # armed tick (more where the emulator's clock slipped in between: it was scheduled late;
+    # protocol.md §7.2). The watchdog fires at the first tick 20 ms after the last feed:
+    # within one tick spacing of it, which the samples' device times show.
     window = [m for m in armed if m.t_us <= fault.t_us] + [fault]
     spacing = max(b.t_us - a.t_us for a, b in zip(window, window[1:]))
-    assert 19_000 <= fault.t_us - armed[0].t_us <= 20_000 + max(spacing, 1000)
+    unarmed = [s for s in arming + got if type(s) is Sample and not s.status & Status.ARMED
+               and s.t_us < armed[0].t_us]
+    fed_after_us = unarmed[-1].t_us if unarmed else armed[0].t_us - max(spacing, 1000)
+    assert fault.t_us - fed_after_us >= 20_000
+    assert fault.t_us - armed[0].t_us <= 20_000 + max(spacing, 1000)
     assert (fault.u_tail_mv, fault.u_main_mv) == (0, 0) and fault.status & Status.WATCHDOG
     assert emu.stop(signal.SIGINT)[0] == 0
 

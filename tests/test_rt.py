@@ -82,9 +82,11 @@ def test_the_cpu_latency_request_holds_inside_and_is_dropped_after_or_the_refusa
 
 @needs_latency_device
 def test_a_latency_request_above_zero_is_held_but_idle_cpus_may_still_halt():
+    # Another process (an emulator still exiting) may hold a request: the kernel keeps to
+    # the smallest.
     before = cpu_latency_in_force()
-    with realtime(0, lock_memory=False, cpu_latency_us=min(before, 20)) as what:
-        assert what.cpu_latency_us == min(before, 20) and not what.idle_polls
+    with realtime(0, lock_memory=False, cpu_latency_us=20) as what:
+        assert what.cpu_latency_us == 20 and not what.idle_polls
         assert cpu_latency_in_force() == min(before, 20)
     assert cpu_latency_in_force() == before
 
