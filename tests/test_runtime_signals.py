@@ -95,3 +95,40 @@ def test_a_port_closed_under_a_running_hil_run_is_link_lost(tmp_path):
     (stop,) = safe_stops(out)
     assert stop.startswith("commanded 0 V and DISARM as far as the link allowed")
     assert stop.endswith("the device's watchdog zeroes the outputs")
+
+
+@pytest.mark.parametrize("limit", [None, 50], ids=["dry-run-default", "rig-limit"])
+def test_a_host_stalled_for_60_ms_is_missed_ticks_in_a_dry_run_unless_the_rig_limit_is_asked(
+        tmp_path, limit):
+    """The host is stopped (SIGSTOP) for 60 ms, as a loaded VM does: about 60 samples pile
+    up, and the host takes the newest. A dry run counts them as missed and goes on (its loss
+    limit spans its 100 ms watchdog); with the rig's limit of 50 it ends with the reason."""
+    import json
+
+    out = tmp_path / "stalled.mcap"
+    extra = [] if limit is None else [f"runtime.max_consecutive_lost_samples={limit}"]
+    run = Child("dry-run", SIM1, "-o", str(out), "--json",
+                *sets("scenario.duration_s=4", *extra))
+    try:
+        wait_for_recorded_ticks(out, run)
+        time.sleep(0.3)
+        t0 = time.monotonic()
+        os.kill(run.proc.pid, signal.SIGSTOP)
+        time.sleep(0.06)
+        os.kill(run.proc.pid, signal.SIGCONT)
+        stalled_ms = (time.monotonic() - t0) * 1000
+        code, stdout, err = run.wait(timeout_s=30)
+    finally:
+        run.kill()
+    if not 52 <= stalled_ms <= 95:
+        pytest.skip(f"the machine stretched a 60 ms stop to {stalled_ms:.0f} ms")
+    report = json.loads(stdout)
+    if limit is None:
+        assert code == 0, err
+        assert "failed" not in report and report["ticks"] == 4000
+        assert report["timing"]["missed_ticks"] >= 50
+    else:
+        assert code == 1
+        assert "consecutive samples lost (limit runtime.max_consecutive_lost_samples = 50)" \
+            in report["failed"]
+    assert "Traceback" not in err

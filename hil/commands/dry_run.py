@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 from hil.commands.common import add_config_args, add_record_args, add_report_args, load_from_args
 
 FAST_WATCHDOG_MS = 1000.0
@@ -23,7 +25,8 @@ def add_parser(sub) -> None:
     p.add_argument("--fast", action="store_true",
                    help="lockstep: the emulator waits for each command; as fast as possible "
                    f"(the device watchdog becomes {FAST_WATCHDOG_MS:g} ms of wall-clock "
-                   f"silence; {DRY_RUN_WATCHDOG_MS:g} ms in real time, 20 ms on the rig)")
+                   f"silence; {DRY_RUN_WATCHDOG_MS:g} ms in real time, 20 ms on the rig; "
+                   "samples lost in a row end a dry run only when they span the watchdog)")
     p.add_argument("--backend", metavar="URL", default=None,
                    help="another backend instead of the spawned emulator, e.g. "
                    "inproc://emulator?mode=lockstep or inproc://fake?drop=0.01")
@@ -47,6 +50,16 @@ def run(args) -> int:
     opening = begin_backend(url, args.config, args.overrides)
     try:
         cfg = load_from_args(args)
+        if not any(o.startswith("runtime.max_consecutive_lost_samples=")
+                   for o in args.overrides):
+            # Nor does a gap shorter than that watchdog end it: on a loaded VM the loop can
+            # be stalled for tens of ms (measured: 68 ms just after an install, 90 ms under
+            # heavy disk writes), which the rig's limit of 50 samples would turn into a failed
+            # rehearsal. The gap still counts as missed ticks; hil run keeps the limit.
+            n = math.ceil(cfg["runtime.watchdog_ms"] * cfg["scenario.rate_hz"] / 1000)
+            if n > cfg["runtime.max_consecutive_lost_samples"]:
+                args.overrides = [*args.overrides, f"runtime.max_consecutive_lost_samples={n}"]
+                cfg = load_from_args(args)
         from hil.commands.running import execute
     except BaseException:
         opening.cancel()
