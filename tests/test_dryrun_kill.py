@@ -40,8 +40,8 @@ def test_kill_9_of_a_realtime_dry_run_is_recovered_up_to_one_second_before(tmp_p
     seed = secrets.randbelow(10**9)  # marks this run's processes (the emulator gets --set)
     marker = f"scenario.seed={seed}"
     # A generous watchdog and loss limit: this test is about the recording, not about a
-    # loaded machine (in one CI run the VM stalled the dry run for 83 ms at t = 2.6 s, and
-    # the default limit of 50 lost samples ended it before the kill).
+    # loaded machine (with stray real-time processes competing, the dry run was stalled for
+    # 83 ms at t = 2.6 s, and a limit of 50 lost samples ended it before the kill).
     proc = subprocess.Popen(
         [sys.executable, "-m", "hil", "dry-run", str(ROOT / "configs" / "paper_sim1.yaml"),
          "--set", marker, "--set", "runtime.watchdog_ms=500",

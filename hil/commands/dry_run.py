@@ -52,10 +52,11 @@ def run(args) -> int:
         cfg = load_from_args(args)
         if not any(o.startswith("runtime.max_consecutive_lost_samples=")
                    for o in args.overrides):
-            # Nor does a gap shorter than that watchdog end it: on a loaded VM the loop can
-            # be stalled for tens of ms (measured: 68 ms just after an install, 90 ms under
-            # heavy disk writes), which the rig's limit of 50 samples would turn into a failed
-            # rehearsal. The gap still counts as missed ticks; hil run keeps the limit.
+            # Nor does a gap shorter than that watchdog end it: on a loaded machine the loop
+            # can be stalled for tens of ms (measured: 68 and 83 ms, with nine stray
+            # real-time processes competing), which the rig's limit of 50 samples would turn
+            # into a failed rehearsal. The gap still counts as missed ticks; hil run keeps
+            # the limit.
             n = math.ceil(cfg["runtime.watchdog_ms"] * cfg["scenario.rate_hz"] / 1000)
             if n > cfg["runtime.max_consecutive_lost_samples"]:
                 args.overrides = [*args.overrides, f"runtime.max_consecutive_lost_samples={n}"]
