@@ -6,8 +6,8 @@
 - ``realtime_dryrun``: one real-time ``hil dry-run configs/paper_sim1.yaml`` (60 s, 1 kHz,
   free-run emulator on a pty): ticks, missed ticks, lateness p50/p99/p99.9 from its report,
   and the emulator's clock slips (its own lateness, counted apart) and the scheduling; and,
-  measured just before, the machine's gaps (``cpu_gaps``' figure without the request: how
-  often in 10 s a spinning thread lost its CPU for more than 1 ms).
+  measured just before, the machine's gaps (``cpu_gaps``: how often in 10 s a spinning thread
+  lost its CPU for more than 1 ms, without and with the CPU latency request).
 - ``replay_realtime_factor``: ``hil replay --verify`` of a 60 s ``hil simulate`` recording,
   simulated seconds per wall-clock second of the replay loop (median of 3), and whether it
   verified.
@@ -47,15 +47,21 @@ def dryrun_fast_realtime_factor() -> float:
 
 def realtime_dryrun() -> dict:
     from benchmarks.bench_machine import spin_gaps
+    from hil.runtime.rt import realtime
 
     # The machine first: how often this minute a thread that never sleeps lost its CPU for
-    # more than 1 ms (on a VM, the hypervisor's doing). Each such gap of the host costs ticks.
+    # more than 1 ms (on a VM, the hypervisor's doing), without and with the CPU latency
+    # request the run holds. Each such gap of the host costs ticks.
     machine = spin_gaps(10.0)
+    with realtime(0, lock_memory=False, cpu_latency_us=0) as what:
+        polling = spin_gaps(10.0) if what.idle_polls else None
     with tempfile.TemporaryDirectory() as d:
         rep, _ = _hil("dry-run", CONFIG, "-o", str(Path(d) / "rt.mcap"))
     t = rep["timing"]
     return {"machine_cpu_gaps_over_1ms_in_10s": machine["gaps_over_1ms"],
             "machine_cpu_gap_ms_in_10s": machine["total_ms"],
+            "machine_cpu_gaps_over_1ms_in_10s_idle_polling":
+                polling["gaps_over_1ms"] if polling else None,
             "ticks": rep["ticks"], "missed_ticks": t["missed_ticks"],
             "missed_fraction": round(t["missed_ticks"] / max(rep["ticks"], 1), 5),
             "stale_commands": t["stale_commands"],
