@@ -20,7 +20,7 @@ from drivers.fake import FakeDevice, parse_faults
 from drivers.integrator_plant import IntegratorPlant
 from hil.commands.common import add_config_args
 from hil.errors import UsageError
-from hil.runtime.rt import realtime
+from hil.runtime.rt import cpu_latency_setting, realtime
 
 __all__ = ["add_parser", "run"]
 
@@ -85,10 +85,9 @@ def _plant(args) -> tuple[PlantPort, int, str, int, int | None]:
     from hil.sim_device import TrmsPlantPort
 
     cfg = load_config(args.config, args.overrides)
-    latency = cfg["runtime.cpu_latency_us"]
     return (TrmsPlantPort.from_config(cfg), round(cfg.sample_time_s * 1e6),
             f"TRMS plant of {cfg.name}", cfg["runtime.rt_priority"],
-            latency if latency >= 0 else None)
+            cpu_latency_setting(cfg["runtime.cpu_latency_us"]))
 
 
 def run(args) -> int:

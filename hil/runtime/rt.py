@@ -27,7 +27,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 
 __all__ = ["set_timer_slack_ns", "exit_with_parent", "quiet_gc", "realtime", "Realtime",
-           "cpu_latency_request", "cpu_latency_in_force"]
+           "cpu_latency_request", "cpu_latency_in_force", "cpu_latency_setting"]
 
 _PR_SET_PDEATHSIG = 1
 _PR_SET_TIMERSLACK = 29
@@ -85,6 +85,11 @@ def _libc():
 CPU_LATENCY_DEVICE = "/dev/cpu_dma_latency"
 
 
+def cpu_latency_setting(value: int) -> int | None:
+    """``runtime.cpu_latency_us`` as :func:`realtime` takes it: ``None`` for -1 (no request)."""
+    return value if value >= 0 else None
+
+
 def cpu_latency_request(latency_us: int,
                         device: str = CPU_LATENCY_DEVICE) -> tuple[int | None, str]:
     """Ask the kernel to keep every CPU's wake-up latency at most ``latency_us`` (PM QoS).
@@ -124,17 +129,14 @@ class Realtime:
     memory_locked: bool = False
     cpu_latency_us: int | None = None
     """The CPU latency request held (µs), ``None``: none."""
+    refused: bool = False
+    """Something asked for was refused (worth a warning)."""
 
     @property
     def idle_polls(self) -> bool:
         """Idle CPUs poll instead of halting (a 0 µs request): a sleeping process wakes
         within tens of µs, so a loop need not spin before its deadline."""
         return self.cpu_latency_us == 0
-
-    @property
-    def refused(self) -> bool:
-        """Something asked for was refused (worth a warning)."""
-        return "refused" in self.text or "not locked" in self.text
 
     def __str__(self) -> str:
         return self.text
@@ -155,7 +157,7 @@ def realtime(priority: int, lock_memory: bool = True,
     dropped.
     """
     parts: list[str] = []
-    fifo = locked = False
+    fifo = locked = refused = False
     if priority > 0 and hasattr(os, "sched_setscheduler"):
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK,
@@ -163,6 +165,7 @@ def realtime(priority: int, lock_memory: bool = True,
             fifo = True
             parts.append(f"SCHED_FIFO {priority}")
         except OSError as exc:
+            refused = True
             parts.append(f"normal (SCHED_FIFO refused: {exc.strerror or exc})")
     else:
         parts.append("normal")
@@ -173,16 +176,20 @@ def realtime(priority: int, lock_memory: bool = True,
                 locked = True
                 parts.append("memory locked")
             else:
+                refused = True
                 parts.append(f"memory not locked ({os.strerror(ctypes.get_errno())})")
         except OSError:
+            refused = True
             parts.append("memory not locked (no libc)")
     qos_fd = None
     if cpu_latency_us is not None and sys.platform.startswith("linux"):
         qos_fd, what = cpu_latency_request(cpu_latency_us)
+        refused = refused or qos_fd is None
         parts.append(what)
     try:
         yield Realtime(", ".join(parts), fifo, locked,
-                       cpu_latency_us if qos_fd is not None else None)
+                       cpu_latency_us if qos_fd is not None else None,
+                       refused=refused)
     finally:
         if qos_fd is not None:
             os.close(qos_fd)

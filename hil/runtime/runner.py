@@ -35,7 +35,7 @@ from hil.config import Config
 from hil.errors import RunError
 from hil.pipeline import ControlPipeline
 from hil.report import RunTrace, make_report
-from hil.runtime.rt import quiet_gc, realtime, set_timer_slack_ns
+from hil.runtime.rt import cpu_latency_setting, quiet_gc, realtime, set_timer_slack_ns
 from hil.runtime.transport import LinkLost
 from hil.sensors import SensorScales, mv_to_volts
 from hil.simulate import SafetyLimits
@@ -341,9 +341,8 @@ class Runner:
         """
         live = not self._lockstep
         priority = self.cfg["runtime.rt_priority"] if live else 0
-        latency = self.cfg["runtime.cpu_latency_us"]
         with realtime(priority, live and self.cfg["runtime.lock_memory"],
-                      latency if latency >= 0 else None) as what:
+                      cpu_latency_setting(self.cfg["runtime.cpu_latency_us"])) as what:
             self.result.scheduling = str(what)
             # Idle CPUs that poll wake a sleeping loop at once; a loop that spun before each
             # sample instead would keep the kernel worker that delivers a tty's bytes off
