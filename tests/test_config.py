@@ -64,6 +64,7 @@ def bad_files(tmp_path):
     (["--set", "sensors.ideal=maybe"], ["sensors.ideal"]),
     (["--set", "controller.A2=[1, 2, 3]"], ["controller.A2"]),
     (["--set", "scenario.duration_s=-5"], ["scenario.duration_s"]),
+    (["--set", "runtime.cpu_latency_us=-2"], ["runtime.cpu_latency_us", ">= -1", "-2"]),
     (["--set", "controller.A1=-1"], ["controller.A1", "Hurwitz"]),
     (["--set", "controller.A2=[-1,4]"], ["controller.A2", "Hurwitz"]),
     (["--set", "controller.A3=[10,0]"], ["controller.A3", "Hurwitz"]),

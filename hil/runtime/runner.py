@@ -43,7 +43,8 @@ from hil.simulate import SafetyLimits
 __all__ = ["Runner", "RunResult", "Interrupted"]
 
 WAKE_MARGIN_S = 0.0003
-"""A free-run host sleeps until this long before the next sample is due, then polls (s)."""
+"""A free-run host sleeps until this long before the next sample is due, then polls (s),
+where idle CPUs may halt; where they poll (the CPU latency request) it just sleeps."""
 
 # Plain ints: an IntFlag operation costs a microsecond in the per-tick path.
 _ARMED, _FAULT, _STALE = int(Status.ARMED), int(Status.FAULT), int(Status.STALE)
