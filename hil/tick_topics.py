@@ -192,6 +192,10 @@ class TickLogger:
 
 def _git_revision() -> str:
     root = Path(__file__).resolve().parent.parent
+    if not (root / ".git").exists() or not (root / "pyproject.toml").is_file():
+        # An installed wheel: site-packages is no checkout (and a venv inside some other
+        # repository would report that repository's revision).
+        return "unknown (installed package)"
     try:
         out = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True,
                              text=True, timeout=5)
