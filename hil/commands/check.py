@@ -12,15 +12,15 @@ from hil.commands.common import add_config_args, load_from_args
 def add_parser(sub) -> None:
     p = sub.add_parser("check", help="validate a config and print the resolved values",
                        description="Validate a scenario (preset, overrides, gain conditions, "
-                       "rotor maps) and print every resolved key as YAML. Without CONFIG the embedded "
-                       "paper_sim1 scenario is checked. Exit 0 valid, 2 not.")
+                       "rotor maps) and print every resolved key as YAML. Without CONFIG the "
+                       "embedded paper_sim1 scenario is checked. Exit 0 valid, 2 not.")
     add_config_args(p, optional=True)
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     cfg = load_from_args(args)
-    sys.stdout.write(f"# {cfg.source or '(embedded default paper_sim1)'}: valid ({cfg.ticks} ticks at "
-                     f"{cfg['scenario.rate_hz']:g} Hz)\n")
+    source = cfg.source or "(embedded default paper_sim1)"
+    sys.stdout.write(f"# {source}: valid ({cfg.ticks} ticks at {cfg['scenario.rate_hz']:g} Hz)\n")
     yaml.safe_dump(cfg.data, sys.stdout, sort_keys=False, default_flow_style=None, width=100)
     return 0

@@ -24,8 +24,8 @@ _ARMED = 0x2  # drivers.codec.Status.ARMED: an in-process plant is armed from ti
 def add_parser(sub) -> None:
     p = sub.add_parser("simulate", help="run a scenario in-process (plant model + controller)",
                        description="Run a scenario in-process as fast as possible, record every "
-                       "tick to MCAP and print the tracking report. Without CONFIG the embedded paper_sim1 "
-                       "scenario runs. Exit 0 ran, 2 bad config or "
+                       "tick to MCAP and print the tracking report. Without CONFIG the embedded "
+                       "paper_sim1 scenario runs. Exit 0 ran, 2 bad config or "
                        "usage, 1 the run failed (diverged, limit exceeded).")
     add_config_args(p, optional=True)
     add_report_args(p)
