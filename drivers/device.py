@@ -358,10 +358,11 @@ class DeviceCore:
 
     def _status_frame(self) -> bytes:
         c = self._deframer.counters
+        m = 0xFFFF_FFFF  # every counter is a u32 that wraps, as a firmware's does
         return encode(DeviceStatus(
             self._next_seq(), self._state, self._faults, self._status_bits(), self._session,
-            self._tick & 0xFFFF_FFFF, c.frames, c.cobs, c.length, c.crc, c.unknown,
-            c.overflow, self._nacks, self._stale_ticks))
+            self._tick & m, c.frames & m, c.cobs & m, c.length & m, c.crc & m, c.unknown & m,
+            c.overflow & m, self._nacks & m, self._stale_ticks & m))
 
     def _ack(self, msg: Message, out: bytearray) -> None:
         out += encode(Ack(self._next_seq(), TYPE_IDS[type(msg)], msg.seq))

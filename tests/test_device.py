@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import random
 
 import pytest
@@ -498,3 +499,240 @@ def test_an_emulator_scheduled_late_slips_its_clock_instead_of_bursting(late_us)
     # A little late (under half a period) is not a slip: the tick keeps its time.
     (on,) = samples(slipping.at(due + late_us + 2000 + 400))
     assert on.t_us == due + late_us + 2000 and slipping.device.slips == 1
+
+
+# --- the loose ends of protocol.md, pinned -------------------------------------------------
+
+
+class FixedPlant(IntegratorPlant):
+    """Reads the same raw counts whatever happens (a rig standing still)."""
+
+    def read(self) -> tuple[int, int, int, int]:
+        return -5, 427, -3, 7
+
+
+def test_the_device_reports_raw_counts_and_never_rezeroes_them():
+    """§5: the device applies no sign and no offset, and only a boot restarts the counts;
+    HELLO, CONFIGURE, ARM and DISARM leave them alone."""
+    rig = Rig(plant=FixedPlant())
+    s = only(rig.ready(), Sample)
+    assert (s.enc_yaw, s.enc_pitch, s.tacho_tail, s.tacho_main) == (-5, 427, -3, 7)
+    rig = Rig(plant=IntegratorPlant(gain_rad_s2_per_v=100.0))
+    rig.armed()
+    for t in range(1000, 40_000, 1000):  # drive the integrator away from 0
+        rig.command(only(rig.at(t), Sample).seq, 2500, -2500, at=t + 100)
+    moved = rig.plant.read()
+    assert moved[0] > 0 > moved[1]
+    rig.send(Disarm(rig.next_seq()), at=40_100)
+    rig.at(41_000)  # at 0 V the integrator coasts on: compare with its reading of the moment
+    rig.hello(session=S + 1)
+    s = only(rig.send(Configure(rig.next_seq(), S + 1, 1000, 0, 0), at=41_100), Sample)
+    assert (s.enc_yaw, s.enc_pitch) == rig.plant.read()[:2] and s.enc_yaw > moved[0]
+    rig.send(Arm(rig.next_seq(), S + 1, 0), at=41_200)
+    s = only(rig.at(42_100), Sample)
+    assert bits(s.status) & Status.ARMED
+    assert (s.enc_yaw, s.enc_pitch) == rig.plant.read()[:2] and s.enc_yaw > moved[0]
+
+
+def test_emulated_encoders_round_to_the_nearest_count_half_to_even():
+    """§5: the emulator's count is round(angle × counts_per_rev / 2π), halves to even: within
+    ½ count of the angle, where a real encoder is within 1."""
+    from hil import build
+    from hil.config import load_config
+
+    cfg = load_config(None, ["sensors.tacho_noise_rad_s=0"])  # the emulator's sensors
+    assert cfg["sensors.encoder_counts_per_rev"] == 4096
+    model = build.sensor_model(cfg)
+    per_rad = 4096 / (2 * math.pi)
+    halves = [0.5, 1.5, 2.5, -0.5, -1.5, -2.5, 100.5, 101.5]
+    expected = [0, 2, 2, 0, -2, -2, 100, 102]
+    for half, want in zip(halves, expected, strict=True):
+        angle = half / per_rad
+        assert angle * per_rad == half  # exactly a half: the rounding rule decides
+        assert model.read((angle, angle, 0.0, 0.0, 0.0, 0.0))[:2] == (want, want)
+    rng = random.Random(1)
+    for _ in range(1000):
+        angle = rng.uniform(-7.0, 7.0)
+        assert abs(model.read((angle, 0.0, 0.0, 0.0, 0.0, 0.0))[0] - angle * per_rad) <= 0.5
+
+
+def test_cmd_seq_is_zero_until_the_first_arm_and_holds_the_last_accepted_while_disarmed():
+    """§5 SAMPLE.cmd_seq: 0 before the session's first ARM; the ARM's seq, then each accepted
+    COMMAND's; unchanged by DISARM and by a watchdog fault; 0 again after a HELLO."""
+    rig = Rig()
+    rig.ready(watchdog=5000)
+    assert {s.cmd_seq for s in samples(rig.at(2000))} == {0}
+    rig.arm()
+    arm_seq = rig.seq
+    assert only(rig.at(3000), Sample).cmd_seq == arm_seq
+    rig.command(2, 100, 100, at=3100)
+    cmd_seq = rig.seq
+    assert only(rig.at(4000), Sample).cmd_seq == cmd_seq
+    rig.send(Disarm(rig.next_seq()), at=4100)
+    s = only(rig.at(5000), Sample)
+    assert (s.cmd_seq, s.u_tail_mv) == (cmd_seq, 0) and not bits(s.status) & Status.ARMED
+    assert only(rig.command(s.seq, 1, 1, at=5100), Nack).code == ErrorCode.BAD_STATE
+    assert only(rig.at(6000), Sample).cmd_seq == cmd_seq  # a refused command changes nothing
+    rig.arm()
+    rearm_seq = rig.seq
+    rig.command(5, 200, 200, at=6100)
+    last = rig.seq
+    got = rig.at(12_000)  # no command since 6100: the watchdog fires at 12000
+    assert type(got[-2]) is DeviceStatus
+    assert [s.cmd_seq for s in samples(got)] == [last] * 6 and rearm_seq != last
+    assert only(rig.at(13_000), Sample).cmd_seq == last
+    rig.hello()
+    assert only(rig.configure(), Sample).cmd_seq == 0
+
+
+def test_the_arm_is_not_a_fresh_command_for_the_stale_bit():
+    """§6.3: STALE means no COMMAND accepted since the previous tick, and the ARM is not a
+    COMMAND. A COMMAND sent right after the ARM makes the first armed tick fresh."""
+    rig = Rig()
+    rig.ready()
+    rig.arm()
+    first = only(rig.at(1000), Sample)
+    assert bits(first.status) & (Status.ARMED | Status.STALE) == Status.ARMED | Status.STALE
+    assert only(rig.send(GetStatus(rig.next_seq())), DeviceStatus).stale_ticks == 1
+    rig = Rig()
+    rig.ready()
+    rig.arm()
+    assert rig.command(0, 300, 300) == []  # answers the last unarmed sample: accepted
+    first = only(rig.at(1000), Sample)
+    assert not bits(first.status) & Status.STALE and first.u_tail_mv == 300
+    assert only(rig.send(GetStatus(rig.next_seq())), DeviceStatus).stale_ticks == 0
+
+
+def test_of_two_commands_in_one_tick_the_later_replaces_the_earlier():
+    """§8.3: both are accepted (no NACK), the later one takes effect and shows in cmd_seq; a
+    command older than the pending one is refused even though it is newer than the one in
+    effect."""
+    rig = Rig()
+    rig.armed()
+    rig.command(0, 50, 50, at=100)
+    in_effect = rig.seq
+    s1 = only(rig.at(1000), Sample)
+    assert s1.cmd_seq == in_effect
+    rig.seq += 1  # leave a gap: a command between the two that arrives last
+    assert rig.command(s1.seq, 100, 100, at=1100) == []
+    first = rig.seq
+    assert rig.command(s1.seq, 200, 200, at=1200) == []
+    second = rig.seq
+    late = (first - 1) & 0xFFFF  # newer than the one in effect, older than the pending one
+    assert only(rig.command(s1.seq, 900, 900, seq=late, at=1300), Nack).code == \
+        ErrorCode.STALE_SEQ
+    s2 = only(rig.at(2000), Sample)
+    assert (s2.cmd_seq, s2.u_tail_mv, s2.u_main_mv) == (second, 200, 200)
+    assert not bits(s2.status) & Status.STALE
+
+
+@pytest.mark.parametrize("session, armed, period, code", [
+    (S + 1, True, 50, ErrorCode.BAD_SESSION),   # every check fails: the session is first
+    (S, True, 50, ErrorCode.BAD_STATE),         # armed, and a bad period: armed is second
+    (S, False, 50, ErrorCode.BAD_VALUE),
+])
+def test_configure_checks_session_then_armed_then_values(session, armed, period, code):
+    rig = Rig()
+    if armed:
+        rig.armed()
+    else:
+        rig.ready()
+    got = rig.configure(period, watchdog=1, session=session)  # the watchdog is bad too
+    assert [m.code for m in got] == [code]  # one NACK, the first check that fails
+    assert rig.device.state is (DeviceState.ARMED if armed else DeviceState.READY)
+
+
+def test_a_refused_configure_changes_nothing_and_a_faulted_device_accepts_one():
+    rig = Rig()
+    rig.ready(period=1000, watchdog=5000)
+    assert only(rig.configure(period=2000, watchdog=1000), Nack).code == ErrorCode.BAD_VALUE
+    assert [s.t_us for s in samples(rig.at(3000))] == [1000, 2000, 3000]  # still 1 ms
+    rig.arm()
+    rig.at(9000)  # the watchdog fired at 8000
+    assert rig.device.faults == Fault.WATCHDOG
+    report = only(rig.configure(period=2000, watchdog=8000), ConfigReport)
+    assert report.tick_period_us == 2000 and rig.device.faults == Fault.WATCHDOG
+
+
+def test_free_run_t_us_starts_at_the_configure_and_the_arm_does_not_move_it():
+    """§7.4: tick 0 at the time the CONFIGURE was handled, then one period per tick; the
+    ARM changes neither the tick counter nor the grid."""
+    rig = Rig(boot_us=1_000_000)
+    rig.hello()
+    first = only(rig.send(Configure(rig.next_seq(), S, 1000, 0, 0), at=1_002_500), Sample)
+    assert (first.seq, first.t_us) == (0, 2500)
+    got = rig.send(Arm(rig.next_seq(), S, 0), at=1_004_900)  # the due ticks run first
+    got += rig.at(1_005_500)
+    assert [(s.seq, s.t_us, bool(bits(s.status) & Status.ARMED)) for s in samples(got)] == [
+        (1, 3500, False), (2, 4500, False), (3, 5500, True)]
+
+
+def test_lockstep_t_us_is_simulated_from_the_configure_on_and_never_goes_back():
+    """§7.3, §7.4: t_us grows by exactly one period per tick, on the clock while disarmed and
+    on commands while armed, however long the ARM took; a new CONFIGURE restarts no later
+    than one period after the last sample."""
+    rig = Rig(lockstep=True)
+    rig.hello()
+    first = only(rig.send(Configure(rig.next_seq(), S, 1000, 0, 0), at=2500), Sample)
+    assert (first.seq, first.t_us) == (0, 2500)
+    assert [(s.seq, s.t_us) for s in samples(rig.at(5600))] == [
+        (1, 3500), (2, 4500), (3, 5500)]
+    rig.arm()
+    assert rig.at(9000) == []  # armed: waits for the command answering SAMPLE 3
+    ts = []
+    last = 3
+    for _ in range(10):  # ten ticks at wall time 9000: simulated time runs ahead
+        (s,) = rig.command(last, 0, 0, at=9000)
+        ts.append(s.t_us)
+        last = s.seq
+    assert ts == list(range(6500, 16_500, 1000))
+    rig.send(Disarm(rig.next_seq()), at=9050)
+    again = only(rig.send(Configure(rig.next_seq(), S, 1000, 0, 0), at=9100), Sample)
+    assert (again.seq, again.t_us) == (14, 16_500)  # not 9100: t_us never goes back
+    assert [s.t_us for s in samples(rig.at(11_100))] == [17_500, 18_500]
+
+
+@pytest.mark.parametrize("lockstep", [False, True])
+def test_on_watchdog_expiry_the_status_goes_out_before_the_sample(lockstep):
+    """§9: the unsolicited STATUS comes first on the wire, then the expiry tick's SAMPLE
+    (0 V, FAULT and WATCHDOG set); STATUS.ticks is that tick's number."""
+    rig = watchdog_rig(lockstep=lockstep)
+    data = b""
+    for t in range(1000, 8000, 1000):
+        data += rig.device.poll(t)
+        if DeviceStatus in {type(m) for m in Deframer(TO_HOST).feed(data)}:
+            break
+    frames = [f for f in data.split(b"\0") if f]
+    kinds = [type(m) for f in frames for m in Deframer(TO_HOST).feed(f + b"\0")]
+    at = kinds.index(DeviceStatus)
+    assert kinds[at + 1:] == [Sample]  # the expiry tick's SAMPLE follows, last
+    status, sample = Deframer(TO_HOST).feed(frames[at] + b"\0" + frames[at + 1] + b"\0")
+    assert status.ticks & 0xFFFF == sample.seq and status.state == DeviceState.READY
+    assert bits(status.status) & (Status.ARMED | Status.FAULT | Status.WATCHDOG) == (
+        Status.FAULT | Status.WATCHDOG)
+    assert (sample.u_tail_mv, sample.u_main_mv) == (0, 0)
+    assert bits(sample.status) & Status.WATCHDOG
+
+
+def test_rx_frames_counts_every_intact_frame_nacked_or_not():
+    """§5 STATUS: rx_frames counts the frames that pass the receive checks, whatever the
+    device does with them; NACKed ones count in rx_frames and in nacks."""
+    rig = Rig()
+    rig.ready()  # HELLO, CONFIGURE
+    rig.command(0, 1, 1)  # NACK BAD_STATE
+    rig.configure(period=5)  # NACK BAD_VALUE
+    rig.send(Ping(rig.next_seq(), 1))
+    rig.device.receive(b"\0\0\0", 0)  # empty frames: nothing
+    st = only(rig.send(GetStatus(rig.next_seq())), DeviceStatus)
+    assert (st.rx_frames, st.nacks, st.err_cobs + st.err_length + st.err_crc) == (6, 2, 0)
+
+
+def test_status_counters_wrap_modulo_2_32():
+    """§5 STATUS: every counter is a u32 that wraps, as a firmware's does; the emulator must
+    not fail to encode its STATUS after 2^32 frames (49 days at 1 kHz)."""
+    rig = Rig()
+    rig.ready()
+    c = rig.device.counters
+    c.frames, c.crc = 2**32 + 5, 2**32 + 1
+    st = only(rig.send(GetStatus(rig.next_seq())), DeviceStatus)
+    assert (st.rx_frames, st.err_crc) == (6, 1)

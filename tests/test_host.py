@@ -191,3 +191,43 @@ def test_a_fault_bit_from_before_the_arm_is_not_a_new_fault():
     armed = Sample(8, 8000, 0, 0, 0, 0, 0, 0, 0, int(Status.FAULT | Status.ARMED))
     host.feed(encode(armed))
     assert host.state is LinkState.FAULTED
+
+
+def test_a_boot_announcement_before_the_hello_answer_is_ignored_and_after_it_is_a_reset():
+    """§8.1: while the host waits for the answer to its HELLO, an IDENTIFY with session 0 (or
+    another session) is a boot announcement or an old answer: ignored, the answer follows.
+    Once the session is open, a boot announcement means the device reset."""
+    link = Link()
+    host = link.host
+    announcement = link.device.boot(0)
+    host.feed(announcement)  # before any HELLO: nothing to do
+    assert host.state is LinkState.CLOSED and host.identity is None
+    hello = host.hello()
+    host.feed(link.device.boot(100))  # the device rebooted while the HELLO was on its way
+    host.feed(identify(session=S + 1))  # the answer to another host's HELLO
+    assert host.state is LinkState.HELLO_SENT and host.identity is None
+    link.send(hello, at=200)
+    assert host.state is LinkState.OPEN and host.identity.session == S
+    host.feed(announcement)
+    assert host.state is LinkState.LOST and "reset" in host.reason
+
+
+def test_a_refused_identify_while_waiting_refuses_whatever_its_session():
+    host = HostSession(S)
+    host.hello()
+    host.feed(identify(ErrorCode.BAD_VALUE, session=0))
+    assert host.state is LinkState.REFUSED and "BAD_VALUE" in host.reason
+
+
+def test_ticks_a_hardware_device_skipped_are_a_seq_gap_on_the_grid():
+    """§7.2: a device whose tick handler was held off skips the missed ticks: the seq jumps,
+    t_us stays on the period grid. The host counts them as lost samples, like lost frames,
+    and keeps the session."""
+    host = HostSession(S)
+    host.state = LinkState.ARMED
+    armed = int(Status.ARMED | Status.CONFIGURED)
+    got = host.feed(encode_sample(10, 10_000, 0, 0, 0, 0, 0, 0, 0, armed) +
+                    encode_sample(11, 11_000, 0, 0, 0, 0, 0, 0, 0, armed) +
+                    encode_sample(14, 14_000, 0, 0, 0, 0, 0, 0, 0, armed))
+    assert [s.seq for s in got] == [10, 11, 14]
+    assert host.samples_lost == 2 and host.state is LinkState.ARMED
