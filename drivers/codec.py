@@ -663,6 +663,13 @@ class ErrorCounters:
         """Frames dropped for any reason."""
         return self.cobs + self.length + self.crc + self.unknown + self.overflow
 
+    @property
+    def damaged(self) -> int:
+        """Frames dropped because they were damaged on the way (COBS, length, CRC, overflow).
+        A frame with a valid CRC and an unknown type is intact (a newer minor version may add
+        types, protocol.md §11): it is counted in ``unknown`` only."""
+        return self.cobs + self.length + self.crc + self.overflow
+
 
 class Deframer:
     """Incremental receiver: feed it byte chunks of any size, get whole decoded messages.

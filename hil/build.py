@@ -13,10 +13,11 @@ from hil.errors import ConfigError
 from hil.estimator import TrmsEstimator
 from hil.plant import NO_DISTURBANCE, RotorMap, TrmsParams, make_rhs
 from hil.references import AxisSine, Constant, Sinusoid, Steps
-from hil.sensors import SensorModel, SensorScales
+from hil.rig import RigMap
+from hil.sensors import SensorModel
 from hil.trms_control import TrmsGains, build_trms_controller, nominal_beam_accel
 
-__all__ = ["plant_params", "trms_gains", "controller", "estimator", "sensor_scales",
+__all__ = ["plant_params", "trms_gains", "controller", "estimator", "rig_map",
            "sensor_model", "reference", "schedule", "initial_state"]
 
 
@@ -94,13 +95,30 @@ def estimator(cfg: Config) -> TrmsEstimator:
                          / cfg["sensors.encoder_counts_per_rev"])
 
 
-def sensor_scales(cfg: Config) -> SensorScales:
-    return SensorScales(cfg["sensors.encoder_counts_per_rev"], cfg["sensors.tacho_rad_s_per_count"])
+def rig_map(cfg: Config) -> RigMap:
+    """Scales (``sensors.*``), signs and encoder zeros (``rig.*``) of the rig's channels."""
+    rig = cfg["rig"]
+    zeros = []
+    for ch in ("enc_yaw", "enc_pitch"):
+        z = rig[ch]["zero"]
+        if z["kind"] == "counts":
+            zeros.append((z["counts"], 0.0))
+        elif z["kind"] == "power_on":
+            zeros.append((0, math.radians(z["angle_deg"])))
+        else:  # rest: the beam hangs at the preset's rest pitch when the bridge powers up
+            zeros.append((0, plant_params(cfg, check=False).rest_pitch()))
+    cpr, k = cfg["sensors.encoder_counts_per_rev"], cfg["sensors.tacho_rad_s_per_count"]
+    return RigMap(counts_per_rev=(cpr, cpr), rad_s_per_count=(k, k),
+                  enc_sign=(rig["enc_yaw"]["sign"], rig["enc_pitch"]["sign"]),
+                  tacho_sign=(rig["tacho_tail"]["sign"], rig["tacho_main"]["sign"]),
+                  out_sign=(rig["out_tail"]["sign"], rig["out_main"]["sign"]),
+                  zero_counts=(zeros[0][0], zeros[1][0]),
+                  zero_angle_rad=(zeros[0][1], zeros[1][1]))
 
 
 def sensor_model(cfg: Config) -> SensorModel:
     p = plant_params(cfg, check=False)
-    return SensorModel(sensor_scales(cfg), cfg["sensors.tacho_noise_rad_s"], p.tail.speed_gain,
+    return SensorModel(rig_map(cfg), cfg["sensors.tacho_noise_rad_s"], p.tail.speed_gain,
                        p.main.speed_gain, cfg["scenario.seed"])
 
 
@@ -129,3 +147,20 @@ def initial_state(cfg: Config) -> tuple[float, ...]:
     return (math.radians(i["yaw_deg"]), math.radians(i["pitch_deg"]),
             math.radians(i["yaw_rate_deg_s"]), math.radians(i["pitch_rate_deg_s"]),
             i["u_tail_v"], i["u_main_v"])
+
+
+def monitor(cfg: Config):
+    """The stuck-sensor plausibility monitor (``monitor.*``) on the nominal model, or ``None``
+    when ``monitor.enabled`` is false."""
+    from hil.monitor import MonitorSettings, PlausibilityMonitor
+
+    m = cfg["monitor"]
+    if not m["enabled"]:
+        return None
+    return PlausibilityMonitor(
+        plant_params(cfg, check=False), cfg.sample_time_s,
+        MonitorSettings(encoder_threshold_deg=m["encoder_threshold_deg"],
+                        tacho_threshold_fraction=m["tacho_threshold_fraction"],
+                        min_frozen_s=m["min_frozen_s"],
+                        disturbance_time_constant_s=m["disturbance_time_constant_s"],
+                        decimation=m["decimation"]))

@@ -88,6 +88,18 @@ class Bool(Field):
         return value
 
 
+class Sign(Field):
+    """+1 or -1: the direction a rig's channel counts or drives, against the model's."""
+
+    def check(self, value):
+        if isinstance(value, bool) or value not in (1, -1):
+            raise ValueError(f"expected 1 or -1, got {value!r}")
+        return int(value)
+
+    def kind(self):
+        return "1 or -1"
+
+
 class Choice(Field):
     def __init__(self, default, doc, options):
         super().__init__(default, doc)
@@ -307,6 +319,33 @@ SCHEMA: dict = {
                                         lo_open=True),
         "tacho_noise_rad_s": Number(2.0, "tacho noise, standard deviation (rad/s)", lo=0),
     },
+    "rig": {
+        **{ch: {
+            "sign": Sign(1, f"{what}: 1 if it counts the model's way ({pos}), -1 if the rig "
+                         "counts the other way"),
+            "zero": Tagged(f"where the {axis} encoder reads zero: kind counts (the counts it "
+                           f"reads at {axis} 0), power_on (the {axis} angle at which the bridge "
+                           "powered up, where it reads 0)"
+                           + (", or rest (the preset's rest pitch, atan2(A - B, C))"
+                              if axis == "pitch" else ""), {
+                "counts": {"counts": Number(0, f"counts the {axis} encoder reads at {axis} 0",
+                                            integer=True)},
+                "power_on": {"angle_deg": Number(0.0, f"{axis} angle at power-on (deg)")},
+                "rest": {},
+            }, "counts"),
+        } for ch, axis, what, pos in (
+            ("enc_yaw", "yaw", "yaw encoder", "up towards +yaw, where positive tail thrust "
+             "turns the beam"),
+            ("enc_pitch", "pitch", "pitch encoder", "up towards +pitch, main-rotor end up"))},
+        **{ch: {"sign": Sign(1, f"{what}: 1 if {pos}, -1 if the rig is wired the other way")}
+           for ch, what, pos in (
+               ("tacho_tail", "tail tacho", "it reads positive at positive tail voltage"),
+               ("tacho_main", "main tacho", "it reads positive at positive main voltage"),
+               ("out_tail", "tail output", "a positive command gives positive tail thrust "
+                "(+yaw)"),
+               ("out_main", "main output", "a positive command gives positive main thrust "
+                "(+pitch)"))},
+    },
     "runtime": {
         "link_timeout_ms": Number(100.0, "no sample for this long: the link is lost (ms)", lo=1),
         "handshake_timeout_ms": Number(1000.0, "wait for each handshake answer (ms)", lo=1),
@@ -337,6 +376,28 @@ SCHEMA: dict = {
         "pitch_deg": Vector([-70.0, 70.0], "soft limits of pitch (deg)"),
         "rate_deg_s": Number(400.0, "largest beam rate on either axis (deg/s)", lo=0,
                              lo_open=True),
+    },
+    "monitor": {
+        "enabled": Bool(True, "the stuck-sensor plausibility monitor (docs/monitor.md): a "
+                        "reading that stands still while the model says it should move ends "
+                        "the run, naming the sensor"),
+        "encoder_threshold_deg": Number(5.0, "alarm when an encoder's reading has stood "
+                                        "still while the model, driven by the applied input "
+                                        "and the tachos, puts the axis this far from it (deg)",
+                                        lo=0, lo_open=True, hi=90),
+        "tacho_threshold_fraction": Number(0.1, "alarm when a tacho's reading has stood still "
+                                           "while the applied input and the rotor lag put the "
+                                           "rotor this far from it, as a fraction of the "
+                                           "rotor's speed at the full input (1)", lo=0,
+                                           lo_open=True, hi=1),
+        "min_frozen_s": Number(0.2, "a reading must have stood still at least this long "
+                               "before it can be suspected (s)", lo=0, hi=10),
+        "disturbance_time_constant_s": Number(1.0, "time constant of the slow residuals the "
+                                              "predictors start from: each axis's disturbance "
+                                              "acceleration, each tacho's offset from the "
+                                              "rotor model (s)", lo=0, lo_open=True, hi=60),
+        "decimation": Number(10, "the monitor's model part runs every this many ticks",
+                             lo=1, hi=1000, integer=True),
     },
 }
 
@@ -674,6 +735,10 @@ def _check_semantics(cfg: Config) -> None:
                               "like the analysed continuous one (raise scenario.rate_hz or lower "
                               "the gain)")
     plant_params(cfg, check=True)
+    if cfg["rig.enc_yaw.zero.kind"] == "rest":
+        raise ConfigError("rig.enc_yaw.zero.kind", "rest is the pitch encoder's zero (the beam "
+                          "hangs at its rest pitch at power-on); the yaw has no rest position: "
+                          "use counts or power_on")
     for key in ("limits.yaw_deg", "limits.pitch_deg"):
         lo, hi = cfg[key]
         if not lo < hi:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from hil import build
 from hil.config import Config
-from hil.sensors import mv_to_volts, volts_to_mv
+from hil.sensors import volts_to_mv
 
 __all__ = ["ControlPipeline"]
 
@@ -20,8 +20,8 @@ class ControlPipeline:
 
     After ``tick`` the attributes ``x_hat`` (estimate), ``ref`` (``yaw, pitch, yaw_dot,
     pitch_dot``), ``si`` (the sample in SI units), ``u`` (saturated controller output, V) and
-    ``mv`` (the command sent, mV) describe that tick; ``ctl_state`` holds the controller's
-    internals (z, zbar, eps, xi, v, vf, dhat).
+    ``mv`` (the command for the wire, mV: the rig's output signs applied) describe that tick;
+    ``ctl_state`` holds the controller's internals (z, zbar, eps, xi, v, vf, dhat).
     """
 
     def __init__(self, cfg: Config):
@@ -29,7 +29,7 @@ class ControlPipeline:
         self.Ts = cfg.sample_time_s
         self.limit_v = cfg["plant.input_limit_v"]
         self.ideal = cfg["sensors.ideal"]
-        self.scales = build.sensor_scales(cfg)
+        self.rig = build.rig_map(cfg)
         self.reference = build.reference(cfg)
         self.controller = build.controller(cfg)
         self.estimator = build.estimator(cfg)
@@ -52,7 +52,8 @@ class ControlPipeline:
         k : int
             Tick index of the sample; the controller's clock is ``k * Ts``.
         counts : (int, int, int, int)
-            ``enc_yaw, enc_pitch, tacho_tail, tacho_main`` as the device reported them.
+            ``enc_yaw, enc_pitch, tacho_tail, tacho_main`` as the device reported them (the
+            rig map, ``hil.rig``, turns them into the model's angles and speeds).
         mv_in_effect : (int, int)
             The command on the outputs from this sample on (mV), as the device reported it.
         true_state : tuple, optional
@@ -62,8 +63,9 @@ class ControlPipeline:
             :meth:`prepare` (or the next tick) does; the commands are the same either way.
         """
         t = k * self.Ts
-        si = self.scales.to_si(*counts)
-        u_eff = (mv_to_volts(mv_in_effect[0]), mv_to_volts(mv_in_effect[1]))
+        rig = self.rig
+        si = rig.to_si(*counts)
+        u_eff = rig.volts_from_wire(mv_in_effect[0], mv_in_effect[1])
         if self.ideal:
             if true_state is None:
                 raise ValueError("sensors.ideal needs the true plant state (simulate only)")
@@ -76,7 +78,7 @@ class ControlPipeline:
         ctl = self.controller
         u = (ctl.step if advance else ctl.begin)(self.ctl_state, t, x, ref[:2], ref[2:], u_eff)
         lim = self.limit_v
-        self.mv = (volts_to_mv(u[0], lim), volts_to_mv(u[1], lim))
+        self.mv = rig.mv_to_wire(volts_to_mv(u[0], lim), volts_to_mv(u[1], lim))
         self.x_hat, self.ref, self.si, self.u = x, ref, si, u
         return self.mv
 

@@ -21,6 +21,7 @@ from hil.errors import ConfigError
 from hil.pipeline import ControlPipeline
 from hil.recording import TruncatedRecordingWarning, open_recording
 from hil.report import RunTrace
+from hil.safety import SafetyLimits
 from hil.tick_topics import CONTROL, SAMPLE
 
 __all__ = ["load_recording", "replay", "trace_from_recording", "ReplayResult"]
@@ -100,10 +101,13 @@ def replay(rec, cfg: Config, on_tick=None) -> ReplayResult:
     rec_t, rec_m = c["cmd_tail_mv"][:n].tolist(), c["cmd_main_mv"][:n].tolist()
     rec_ut, rec_um = c["u_req_tail_v"][:n].tolist(), c["u_req_main_v"][:n].tolist()
     pipe = ControlPipeline(cfg)
+    guard = SafetyLimits(cfg).guard  # as the run applied them: 0 V on the tick that crossed
     out = np.zeros((n, 2), dtype=np.int64)
     first = None
     for i, (k, ey, ep, tt, tm, ut, um) in enumerate(zip(*cols)):
-        mv = pipe.tick(k, (ey, ep, tt, tm), (ut, um))
+        pipe.tick(k, (ey, ep, tt, tm), (ut, um))
+        guard(pipe)
+        mv = pipe.mv
         out[i] = mv
         if first is None:
             req = pipe.ctl_state.u_requested

@@ -13,7 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["RunTrace", "make_report", "parse_window", "format_report"]
+__all__ = ["RunTrace", "RunMetrics", "LatencyHistogram", "make_report", "parse_window",
+           "format_report"]
 
 
 @dataclass
@@ -65,46 +66,151 @@ def parse_window(text: str) -> tuple[float, float]:
     return lo, hi
 
 
-def _axis_stats(err_deg: np.ndarray, dt: float) -> dict:
-    if err_deg.size == 0:
-        return {"rmse_deg": None, "max_abs_err_deg": None, "iae_deg_s": None}
-    a = np.abs(err_deg)
-    return {"rmse_deg": float(np.sqrt(np.mean(err_deg**2))), "max_abs_err_deg": float(a.max()),
-            "iae_deg_s": float(a.sum() * dt)}
+class _Sums:
+    """Exact running sums of one selection of ticks: per axis the squared, absolute and
+    largest error (deg), the saturated ticks per rotor, the command's energy and variation."""
+
+    __slots__ = ("n", "sq", "ab", "mx", "sat", "u2", "tv", "u_last")
+
+    def __init__(self):
+        self.n = 0
+        self.sq = [0.0, 0.0]
+        self.ab = [0.0, 0.0]
+        self.mx = [0.0, 0.0]
+        self.sat = [0, 0]
+        self.u2 = [0.0, 0.0]
+        self.tv = [0.0, 0.0]
+        self.u_last: np.ndarray | None = None
+
+    def add(self, err_deg: np.ndarray, sat: np.ndarray, u: np.ndarray) -> None:
+        if not len(err_deg):
+            return
+        self.n += len(err_deg)
+        for j in (0, 1):
+            e = err_deg[:, j]
+            self.sq[j] += float(np.dot(e, e))
+            a = np.abs(e)
+            self.ab[j] += float(a.sum())
+            self.mx[j] = max(self.mx[j], float(a.max()))
+            self.sat[j] += int(sat[:, j].sum())
+            self.u2[j] += float(np.dot(u[:, j], u[:, j]))
+        steps = np.abs(np.diff(u, axis=0)).sum(axis=0)
+        if self.u_last is not None:
+            steps = steps + np.abs(u[0] - self.u_last)
+        self.tv[0] += float(steps[0])
+        self.tv[1] += float(steps[1])
+        self.u_last = u[-1].copy()
+
+    def stats(self, dt: float) -> dict:
+        def axis(j: int) -> dict:
+            if not self.n:
+                return {"rmse_deg": None, "max_abs_err_deg": None, "iae_deg_s": None}
+            return {"rmse_deg": math.sqrt(self.sq[j] / self.n), "max_abs_err_deg": self.mx[j],
+                    "iae_deg_s": self.ab[j] * dt}
+
+        return {"yaw": axis(0), "pitch": axis(1)}
 
 
-def _stats(tr: RunTrace, sel: slice | np.ndarray) -> dict:
-    err = np.degrees(tr.ref[: tr.n] - tr.meas[: tr.n])[sel]
-    dt = 1.0 / tr.rate_hz
-    return {"yaw": _axis_stats(err[:, 0], dt), "pitch": _axis_stats(err[:, 1], dt)}
+class RunMetrics:
+    """The report's tracking metrics of a run, accumulated block by block in bounded memory.
+
+    Feed it rows of ``(t, ref_yaw, ref_pitch, meas_yaw, meas_pitch, u_req_tail, u_req_main,
+    u_cmd_tail, u_cmd_main)`` (the :class:`RunTrace` layout, rad and V) with :meth:`add`, in
+    tick order and in blocks of any size; :meth:`report` gives what :func:`make_report` gives
+    for all the rows at once (up to the order of floating-point summation: the sums run per
+    block). A run of any length costs the same memory: the loop keeps one block.
+    """
+
+    def __init__(self, rate_hz: float, windows: list[tuple[float, float]], limit_v: float):
+        self.rate_hz = rate_hz
+        self.windows = list(windows)
+        self.limit_v = limit_v
+        self.ticks = 0
+        """Ticks the run reached (the last row's tick + 1): rows of skipped ticks are absent."""
+        self._all = _Sums()
+        self._win = [_Sums() for _ in self.windows]
+
+    def add(self, rows: np.ndarray) -> None:
+        """Fold ``rows`` (an ``(n, 9)`` array, tick order) into the sums."""
+        if not len(rows):
+            return
+        err = np.degrees(rows[:, 1:3] - rows[:, 3:5])
+        sat = np.abs(rows[:, 5:7]) >= self.limit_v - 1e-12
+        u = rows[:, 7:9]
+        self._all.add(err, sat, u)
+        t = rows[:, 0]
+        for (lo, hi), sums in zip(self.windows, self._win):
+            if t[0] >= hi or t[-1] < lo:
+                continue
+            sel = (t >= lo) & (t < hi)
+            sums.add(err[sel], sat[sel], u[sel])
+        self.ticks = int(round(t[-1] * self.rate_hz)) + 1
+
+    def report(self, scenario: str = "") -> dict:
+        """The report contract of ``hil simulate --json``."""
+        dt = 1.0 / self.rate_hz
+        a = self._all
+        n = a.n
+        effort = {}
+        for j, name in enumerate(("tail", "main")):
+            effort[f"{name}_rms_v"] = math.sqrt(a.u2[j] / n) if n else 0.0
+            effort[f"{name}_total_variation_v"] = a.tv[j]
+        return {
+            "scenario": scenario,
+            "ticks": int(self.ticks),
+            "rate_hz": self.rate_hz,
+            "duration_s": self.ticks / self.rate_hz,
+            "windows": [{"from_s": lo, "to_s": hi, "ticks": w.n, **w.stats(dt)}
+                        for (lo, hi), w in zip(self.windows, self._win)],
+            "overall": a.stats(dt),
+            "saturation_fraction": {"tail": a.sat[0] / n if n else 0.0,
+                                    "main": a.sat[1] / n if n else 0.0},
+            "control_effort": effort,
+        }
 
 
 def make_report(tr: RunTrace, windows: list[tuple[float, float]], limit_v: float,
                 scenario: str = "") -> dict:
-    """The report contract of ``hil simulate --json`` (see docs/cli.md)."""
-    n = tr.n
-    t = tr.t[:n]
-    out_windows = []
-    for lo, hi in windows:
-        sel = (t >= lo) & (t < hi)
-        out_windows.append({"from_s": lo, "to_s": hi, "ticks": int(sel.sum()), **_stats(tr, sel)})
-    u = tr.u_cmd[:n]
-    sat = np.abs(tr.u_req[:n]) >= limit_v - 1e-12
-    effort = {}
-    for j, name in enumerate(("tail", "main")):
-        effort[f"{name}_rms_v"] = float(np.sqrt(np.mean(u[:, j] ** 2))) if n else 0.0
-        effort[f"{name}_total_variation_v"] = float(np.abs(np.diff(u[:, j])).sum()) if n else 0.0
-    return {
-        "scenario": scenario,
-        "ticks": int(n),
-        "rate_hz": tr.rate_hz,
-        "duration_s": n / tr.rate_hz,
-        "windows": out_windows,
-        "overall": _stats(tr, slice(None)),
-        "saturation_fraction": {"tail": float(sat[:, 0].mean()) if n else 0.0,
-                                "main": float(sat[:, 1].mean()) if n else 0.0},
-        "control_effort": effort,
-    }
+    """The report contract of ``hil simulate --json`` (see docs/cli.md) for a whole trace."""
+    metrics = RunMetrics(tr.rate_hz, windows, limit_v)
+    metrics.add(tr.rows[: tr.n])
+    return metrics.report(scenario)
+
+
+class LatencyHistogram:
+    """Percentiles of a per-tick time (µs) in bounded memory: log-spaced bins 1 % wide from
+    0.1 µs to 10 s, a bin below (reported as 0) and one above (reported as 10 s).
+
+    A percentile is the representative (geometric middle) of the bin holding that order
+    statistic, so it is within 0.5 % of the exact value (``numpy.percentile`` with
+    ``method="lower"``), and exact for 0. 1 853 bins, 15 KB, whatever the run's length.
+    """
+
+    LO_US, HI_US, RATIO = 0.1, 1e7, 1.01
+
+    def __init__(self):
+        n = int(math.ceil(math.log(self.HI_US / self.LO_US) / math.log(self.RATIO)))
+        self.edges = self.LO_US * self.RATIO ** np.arange(n + 1)
+        self.counts = np.zeros(n + 2, dtype=np.int64)  # [0, LO), n log bins, [HI, inf)
+        mids = np.sqrt(self.edges[:-1] * self.edges[1:])
+        self._values = np.concatenate(([0.0], mids, [self.HI_US]))
+
+    @property
+    def n(self) -> int:
+        return int(self.counts.sum())
+
+    def add(self, values_us: np.ndarray) -> None:
+        if len(values_us):
+            idx = np.searchsorted(self.edges, values_us, side="right")
+            self.counts += np.bincount(idx, minlength=len(self.counts))
+
+    def percentile(self, q: float) -> float | None:
+        n = self.n
+        if not n:
+            return None
+        rank = int(math.floor(q / 100.0 * (n - 1)))
+        i = int(np.searchsorted(np.cumsum(self.counts), rank, side="right"))
+        return round(float(self._values[i]), 1)
 
 
 def _fmt(v) -> str:

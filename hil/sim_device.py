@@ -30,8 +30,9 @@ class TrmsPlantPort:
         self.x0 = tuple(x0)
         self.Ts = sample_time_s
         self.substeps = substeps
-        self.encoder_counts_per_rev = sensors.scales.encoder_counts_per_rev
-        self.tacho_rad_s_per_count = sensors.scales.tacho_rad_s_per_count
+        self.encoder_counts_per_rev = sensors.rig.counts_per_rev[0]
+        self.tacho_rad_s_per_count = sensors.rig.rad_s_per_count[0]
+        self._to_rotors = sensors.rig.volts_on_rotors  # the rig's output wiring
         self.voltage_limit_v = params.input_limit_v
         self.reset()
 
@@ -63,12 +64,14 @@ class TrmsPlantPort:
         return reading
 
     def advance(self, u_tail_v: float, u_main_v: float) -> None:
-        """Integrate one tick with the input held (V), and take the sensor reading at its end.
+        """Integrate one tick with the input held (V, as the device applies it: the rig's
+        output signs turn it into the rotors' voltages), and take the sensor reading at its end.
 
         Reading here rather than in the next :meth:`read` draws the same noise in the same
         order (a device reads once per tick, between advances), and keeps the sensor model
         off the host's round trip: an emulator advances after its SAMPLE has gone out.
         """
+        u_tail_v, u_main_v = self._to_rotors(u_tail_v, u_main_v)
         self.x = rk4_step(self.x, u_tail_v, u_main_v, self.Ts, self._rhs,
                           self.schedule.active(self.tick * self.Ts), self.substeps)
         self.tick += 1

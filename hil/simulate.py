@@ -15,32 +15,11 @@ from hil.config import Config
 from hil.errors import RunError
 from hil.pipeline import ControlPipeline
 from hil.report import RunTrace
+from hil.safety import SafetyLimits
 from hil.sensors import mv_to_volts
 from hil.sim_device import TrmsPlantPort
 
-__all__ = ["simulate", "SafetyLimits"]
-
-
-class SafetyLimits:
-    """Soft limits of the config (``limits.*``), checked on the measured angles and the
-    estimated rates each tick; ``check`` returns a reason string or ``None``."""
-
-    def __init__(self, cfg: Config):
-        self.yaw = tuple(math.radians(v) for v in cfg["limits.yaw_deg"])
-        self.pitch = tuple(math.radians(v) for v in cfg["limits.pitch_deg"])
-        self.rate = math.radians(cfg["limits.rate_deg_s"])
-
-    def check(self, yaw: float, pitch: float, yaw_rate: float, pitch_rate: float) -> str | None:
-        if not (self.yaw[0] <= yaw <= self.yaw[1]):
-            return f"yaw {math.degrees(yaw):.1f} deg outside limits.yaw_deg " \
-                   f"[{math.degrees(self.yaw[0]):g}, {math.degrees(self.yaw[1]):g}]"
-        if not (self.pitch[0] <= pitch <= self.pitch[1]):
-            return f"pitch {math.degrees(pitch):.1f} deg outside limits.pitch_deg " \
-                   f"[{math.degrees(self.pitch[0]):g}, {math.degrees(self.pitch[1]):g}]"
-        if not (abs(yaw_rate) <= self.rate and abs(pitch_rate) <= self.rate):
-            return (f"beam rate ({math.degrees(yaw_rate):.0f}, {math.degrees(pitch_rate):.0f}) "
-                    f"deg/s beyond limits.rate_deg_s {math.degrees(self.rate):g}")
-        return None
+__all__ = ["simulate"]
 
 
 def simulate(cfg: Config, on_tick: Callable | None = None) -> RunTrace:
@@ -61,15 +40,16 @@ def simulate(cfg: Config, on_tick: Callable | None = None) -> RunTrace:
     ideal = pipe.ideal
     for k in range(ticks):
         counts = plant.read()
-        mv = pipe.tick(k, counts, mv_eff, plant.x if ideal else None)
-        si, ref, xh, ureq = pipe.si, pipe.ref, pipe.x_hat, pipe.ctl_state.u_requested
+        pipe.tick(k, counts, mv_eff, plant.x if ideal else None)
+        reason = limits.guard(pipe)  # before the command reaches the plant: 0 V on a crossing
+        mv = pipe.mv
+        si, ref, ureq = pipe.si, pipe.ref, pipe.ctl_state.u_requested
         m = plant.x if ideal else si
         rows[k] = (k * Ts, ref[0], ref[1], m[0], m[1], ureq[0], ureq[1], mv_to_volts(mv[0]),
                    mv_to_volts(mv[1]))
         tr.n = k + 1
         if on_tick is not None:
             on_tick(k, pipe, counts, mv_eff, plant)
-        reason = limits.check(si[0], si[1], xh[2], xh[3])
         if reason is None and not math.isfinite(sum(plant.x)):
             reason = "the plant state is no longer finite (diverged)"
         if reason is not None:

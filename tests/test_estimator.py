@@ -91,12 +91,12 @@ def _estimate(p, X, U, deadband_counts, quantised):
     cfg = load_config(SIM1, [f"estimator.deadband_counts={deadband_counts}"])
     est = build.estimator(cfg)
     st_ = est.initial_state()
-    scales = build.sensor_scales(cfg)
-    sensors = SensorModel(scales, 0.0, p.tail.speed_gain, p.main.speed_gain, seed=0)
+    rig = build.rig_map(cfg)
+    sensors = SensorModel(rig, 0.0, p.tail.speed_gain, p.main.speed_gain, seed=0)
     rates, meas = [], []
     for x, u in zip(X, U):
         if quantised:
-            y = scales.to_si(*sensors.read(tuple(x)))
+            y = rig.to_si(*sensors.read(tuple(x)))
         else:
             y = (x[0], x[1], p.tail.speed_gain * x[4], p.main.speed_gain * x[5])
         rates.append(est.update(st_, *y, (u[0], u[1]))[2:4])

@@ -293,7 +293,7 @@ def test_inproc_backends_run_the_scenario_rate():
     run = InProcessRun("inproc://fake?mode=lockstep", duration_s=0.2)
     assert run.transport.virtual and run.transport.tick_us == 1000
     result = run.run()
-    assert result.failure is None and result.trace.n == 200
+    assert result.failure is None and result.ticks == 200
     assert result.device["tick_period_us"] == 1000 and result.device["mode"] == 1
 
 
@@ -339,7 +339,7 @@ def test_real_time_settings_take_effect_before_arm_and_the_rig_watchdog_holds():
     assert "memory locked" in res.scheduling or "memory not locked" in res.scheduling
     assert res.scheduling.endswith(("CPU latency 0 µs", "CPU latency request refused "
                                     "(Permission denied)"))
-    assert ran_to_the_end(res.trace.n, 500)
+    assert ran_to_the_end(res.ticks, 500)
     assert os.sched_getscheduler(0) == os.SCHED_OTHER  # undone after the run
     assert cpu_latency_in_force() in (None, latency_before)  # the request was dropped
 
@@ -374,7 +374,7 @@ def test_a_device_clock_slip_is_counted_apart_from_missed_ticks():
     assert 1 <= res.device_slips <= device.slips
     assert res.device_slip_us >= 3000
     assert res.missed_ticks == 0
-    rep = res.report([], cfg["plant.input_limit_v"], cfg.name)
+    rep = res.report(cfg.name)
     assert rep["timing"]["device_slips"] == res.device_slips
 
 

@@ -52,9 +52,10 @@ def test_corrupted_frames_over_the_threshold_abort_the_run():
     assert "frames bad in the last second" in str(result.failure)
     assert "runtime.max_bad_frame_fraction" in str(result.failure)
     assert result.failure.exit_code == 1 and result.phase == "fault"
-    # Checked once a second: it stops at the first check (the first tick from 1000 on), not
-    # at the next one or at the end of the run.
-    assert 1000 <= result.trace.n - 1 < 2000
+    # Checked once a second by the clock: it stops at the first check, one second after the
+    # loop started (just before the first armed tick), not at the next one or at the end.
+    elapsed = run.tick_times[-1] - run.tick_times[0]
+    assert 0.9 <= elapsed < 1.9, elapsed
     assert result.link["bad_frames"] >= 10 and result.link["crc"] + result.link["cobs"] >= 1
     # A flip to 0x00 splits a frame in two bad ones: at most two per corrupted frame.
     assert 2 * run.device.injected["corrupt"] >= result.link["bad_frames"]
@@ -69,7 +70,7 @@ def test_light_sample_loss_is_tolerated_and_counted():
                        duration_s=2)
     result = run.run()
     assert result.failure is None, result.failure
-    assert result.phase == "done" and ran_to_the_end(result.trace.n, 2000)
+    assert result.phase == "done" and ran_to_the_end(result.ticks, 2000)
     assert run.device.injected["drop"] >= 1
     assert 1 <= result.samples_lost <= run.device.injected["drop"]
     assert result.link["samples_lost"] == result.samples_lost
@@ -93,7 +94,7 @@ def test_heavy_sample_loss_aborts_the_run():
     assert "consecutive samples lost" in str(result.failure)
     assert "runtime.max_consecutive_lost_samples = 10" in str(result.failure)
     assert result.failure.exit_code == 1
-    assert run.fired_at is not None and run.fired_at < result.trace.n < 20_000
+    assert run.fired_at is not None and run.fired_at < result.ticks < 20_000
     assert result.samples_lost > 10
     run.device.faults.drop = 0.0  # the link heals: see the device's state
     assert_device_safe(run)
@@ -111,7 +112,7 @@ def test_a_stalled_device_is_link_lost_within_the_link_timeout():
     assert "no sample for 100 ms (runtime.link_timeout_ms): the link is lost" in \
         str(result.failure)
     assert isinstance(result.failure, LinkLost) and result.failure.exit_code == 1
-    assert result.trace.n < 1200
+    assert result.ticks < 1200
     silence = t_end - run.tick_times[-1]
     # Lower bound: the link timeout, plus the 0.2 s the stop waits for an acknowledgement.
     assert silence >= 0.1 + 0.2
@@ -130,7 +131,7 @@ def test_a_device_reboot_ends_the_run():
     assert "device announced a boot" in str(result.failure)
     assert result.failure.exit_code == 1
     assert run.device.injected["reboot"] == 1
-    assert 900 <= result.trace.n <= 1000  # about 1 s of lockstep ticks, then nothing
+    assert 900 <= result.ticks <= 1000  # about 1 s of lockstep ticks, then nothing
     assert result.safe_stop == ACKED  # DISARM needs no session: the rebooted device acks it
     # The reboot disarmed it (the stop reached a device that no longer knew the session).
     assert run.core.state is not DeviceState.ARMED and run.core.session == 0
@@ -147,7 +148,7 @@ def test_the_watchdog_trips_when_the_host_stalls():
     result = run.run()
     assert "watchdog expired" in str(result.failure)
     assert result.failure.exit_code == 1 and result.phase == "fault"
-    assert result.trace.n == run.fired_at + 1  # the stalled tick's command was the last sent
+    assert result.ticks == run.fired_at + 1  # the stalled tick's command was the last sent
     assert run.core.faults & Fault.WATCHDOG
     # Outputs to 0 V within one tick of the expiry, before the host's DISARM: every sample
     # sent with the fault latched shows 0 V and no ARMED bit.
@@ -177,7 +178,7 @@ def test_a_slow_collection_before_the_loop_cannot_trip_the_watchdog(monkeypatch)
                        duration_s=0.3)
     result = run.run()
     assert result.failure is None, result.failure
-    assert ran_to_the_end(result.trace.n, 300, max_lost=500) and not run.core.faults
+    assert ran_to_the_end(result.ticks, 300, max_lost=500) and not run.core.faults
 
 
 def test_a_soft_limit_ends_the_run():
@@ -187,7 +188,7 @@ def test_a_soft_limit_ends_the_run():
     msg = str(result.failure)
     assert "limit exceeded at t = " in msg and "outside limits.pitch_deg [-35, 35]" in msg
     assert result.failure.exit_code == 1
-    assert result.trace.n < 10_000
+    assert result.ticks < 10_000
     assert result.safe_stop == ACKED
     assert_device_safe(run)
 
@@ -204,7 +205,7 @@ def test_a_device_of_another_protocol_is_refused_at_the_handshake(query, needle,
     assert str(result.failure).startswith(f"handshake: {needle} (")
     assert device in str(result.failure) and "host 1.0" in str(result.failure)
     assert result.failure.exit_code == 1
-    assert result.trace.n == 0 and result.device == {}
+    assert result.ticks == 0 and result.device == {}
     assert result.safe_stop == "nothing to stop: the device was never armed"
     assert run.core.state is DeviceState.IDLE  # the refused HELLO opened nothing
     assert_device_safe(run)
@@ -217,7 +218,7 @@ def test_a_sensor_out_of_range_aborts_the_run():
     assert msg.startswith("sensor out of range at t = ")
     assert "encoders 2147483647" in msg  # the saturated reading is named
     assert result.failure.exit_code == 1
-    assert 900 <= result.trace.n <= 1000
+    assert 900 <= result.ticks <= 1000
     assert result.safe_stop == ACKED
     assert_device_safe(run)
 
@@ -241,7 +242,7 @@ def test_an_arm_refused_for_a_latched_fault_says_so_at_once():
     # The NACK (FAULT_LATCHED) or a faulted sample streamed while arming, whichever came last.
     assert msg in ("arm: device has a latched fault", "arm: device latched a fault"), msg
     assert time.monotonic() - t0 < first.cfg["runtime.handshake_timeout_ms"] / 1000
-    assert result.trace.n == 0
+    assert result.ticks == 0
     assert first.core.faults & Fault.WATCHDOG  # never cleared behind the user's back
 
 
@@ -255,7 +256,7 @@ def test_a_second_run_on_a_device_that_kept_streaming():
     first.transport.closed = False
     result = Runner(first.cfg, first.transport, session_id=2).run()
     assert result.failure is None, result.failure
-    assert ran_to_the_end(result.trace.n, 300, max_lost=500)
+    assert ran_to_the_end(result.ticks, 300, max_lost=500)
     assert result.link["samples_out_of_order"] == result.link["samples_lost"] == 0
 
 
@@ -315,10 +316,10 @@ def test_a_latched_fault_is_cleared_only_when_asked():
     first.core._faults |= Fault.WATCHDOG  # as a watchdog trip of the earlier run leaves it
     first.transport.closed = False
     refused = Runner(first.cfg, first.transport, session_id=2).run()
-    assert "latched fault" in str(refused.failure) and refused.trace.n == 0
+    assert "latched fault" in str(refused.failure) and refused.ticks == 0
     first.transport.closed = False
     cleared = Runner(first.cfg, first.transport, session_id=3, clear_faults=True).run()
-    assert cleared.failure is None and cleared.trace.n > 0
+    assert cleared.failure is None and cleared.ticks > 0
     assert any(e[2] == "clear_faults" for e in cleared.events)
     assert not first.core.faults
 
@@ -346,5 +347,5 @@ def test_a_lost_reply_to_arm_or_disarm_is_asked_again(lost):
     res = run.run()
     assert dropped, "the reply was never lost: the test did not test anything"
     assert res.failure is None, res.failure
-    assert ran_to_the_end(res.trace.n, 300)
+    assert ran_to_the_end(res.ticks, 300)
     assert res.safe_stop == ACKED

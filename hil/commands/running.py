@@ -1,8 +1,10 @@
-"""What ``dry-run`` and ``run`` share: recording, signals, the live progress line, the report."""
+"""What ``dry-run`` and ``run`` share: recording, signals, the console (warnings and the live
+progress line, off the loop), the report."""
 
 from __future__ import annotations
 
 import math
+import queue
 import secrets
 import signal
 import sys
@@ -22,28 +24,65 @@ __all__ = ["execute"]
 _LEVELS = {"debug": 1, "info": 2, "warning": 3, "error": 4, "fatal": 5}
 
 
-class _Progress:
-    """A live line on a terminal: time, tracking error, lateness, errors."""
+class _Console(threading.Thread):
+    """Everything a run writes to the terminal, from its own thread: the loop never waits on
+    a slow terminal. Warnings and errors go to stderr as they happen (queued by the loop);
+    on a terminal, a live line shows time, tracking error, lateness and errors four times a
+    second from ``Runner.live``."""
 
-    def __init__(self, cfg: Config, stream):
+    def __init__(self, cfg: Config, stream, live_line: bool, command: str):
+        super().__init__(name="console", daemon=True)
         self.stream = stream
         self.Ts = cfg.sample_time_s
         self.duration = cfg["scenario.duration_s"]
+        self.live_line = live_line
+        self.command = command
+        self.messages: queue.SimpleQueue = queue.SimpleQueue()
+        self.runner: Runner | None = None
+        self._finish = threading.Event()
+        self._drawn = False
 
-    def __call__(self, k: int, res) -> None:
-        tr = res.trace
-        e = tr.ref[k] - tr.meas[k]
-        late = res.lateness_us[max(0, k - 250): k + 1]
+    def event(self, level: str, name: str, message: str) -> None:
+        """``on_event`` of the run: never blocks (a queue put)."""
+        if level == "warning":  # a run's failure is printed once, at its end
+            self.messages.put(f"hil {self.command}: {level}: {message}")
+
+    def run(self) -> None:
+        while not self._finish.wait(0.25):
+            self._drain()
+            self._draw()
+        self._drain()
+        if self._drawn:
+            self._draw()
+            self.stream.write("\n")
+            self.stream.flush()
+
+    def _drain(self) -> None:
+        while True:
+            try:
+                line = self.messages.get_nowait()
+            except queue.Empty:
+                return
+            self.stream.write(("\r\033[K" if self._drawn else "") + line + "\n")
+            self.stream.flush()
+
+    def _draw(self) -> None:
+        runner = self.runner
+        if not self.live_line or runner is None or runner.phase != "running":
+            return
+        live, res = runner.live, runner.result
+        k, e_yaw, e_pitch, late = live
+        live[3] = 0.0  # the largest lateness since the last line
         self.stream.write(
-            f"\r  t {k * self.Ts:6.2f}/{self.duration:g} s  err yaw {math.degrees(e[0]):+7.3f}° "
-            f"pitch {math.degrees(e[1]):+7.3f}°  "
-            f"late {float(late.max()) if late.size else 0:6.0f} µs"
+            f"\r  t {k * self.Ts:6.2f}/{self.duration:g} s  err yaw {math.degrees(e_yaw):+7.3f}° "
+            f"pitch {math.degrees(e_pitch):+7.3f}°  late {late:6.0f} µs"
             f"  missed {res.missed_ticks}  stale {res.stale_commands}  ")
         self.stream.flush()
+        self._drawn = True
 
-    def done(self) -> None:
-        self.stream.write("\n")
-        self.stream.flush()
+    def close(self) -> None:
+        self._finish.set()
+        self.join()
 
 
 def _sigterm(signum, frame):
@@ -96,7 +135,7 @@ def execute(cfg: Config, url: str, open_backend: Callable[[], Backend], args,
     if cfg["sensors.ideal"]:
         raise UsageError("sensors.ideal: true needs the true plant state, which only hil "
                          "simulate has; a device reports encoder and tacho counts")
-    progress = _Progress(cfg, sys.stderr) if sys.stderr.isatty() and not args.json else None
+    console = _Console(cfg, sys.stderr, sys.stderr.isatty() and not args.json, command)
     opening = _OpenInBackground(open_backend)
     rec = path = None
     try:
@@ -113,38 +152,41 @@ def execute(cfg: Config, url: str, open_backend: Callable[[], Backend], args,
             rec.close()
             path.unlink(missing_ok=True)
         raise
-    on_tick = on_event = None
+    on_tick = None
+    on_event = console.event
     if rec is not None:
         on_tick = TickLogger(rec, time.time_ns(), round(cfg.sample_time_s * 1e9)).runner_hook(
             time.perf_counter_ns())
 
         def on_event(level, name, message):
             rec.event(time.time_ns(), _LEVELS.get(level, 2), name, message)
+            console.event(level, name, message)
 
     previous = signal.signal(signal.SIGTERM, _sigterm)
+    console.start()
     try:
-        runner = Runner(cfg, backend.transport, progress=progress, on_tick=on_tick,
+        runner = Runner(cfg, backend.transport, windows=windows, on_tick=on_tick,
                         on_event=on_event, session_id=secrets.randbits(32) or 1,
                         clear_faults=getattr(args, "clear_faults", False))
+        console.runner = runner
         result = runner.run()
     finally:
         signal.signal(signal.SIGTERM, previous)
         try:
             backend.close(wait=False)  # the child exits while the recording is finalised
-            if progress is not None:
-                progress.done()
+            console.close()
             if rec is not None:
                 rec.close()
         finally:
             backend.wait()
-    rep = result.report(windows, cfg["plant.input_limit_v"], cfg.name)
+    rep = result.report(cfg.name)
     rep["backend"] = backend.url
     rep["device"] = result.device
     if path is not None:
         rep["recording"] = str(path)
     print_report(rep, args.json)
     if path is not None:
-        print(f"hil {command}: recorded {result.trace.n} ticks to {path}", file=sys.stderr)
+        print(f"hil {command}: recorded {result.ticks} ticks to {path}", file=sys.stderr)
     if result.failure is not None:
         print(f"hil {command}: run failed: {result.failure}", file=sys.stderr)
         return result.failure.exit_code

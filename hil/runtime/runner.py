@@ -8,11 +8,14 @@ Lifecycle (``Runner.phase``)::
 Per tick, paced by the device's sample stream (the device owns the tick):
 
     wait for bytes (select) -> deframe -> newest SAMPLE k -> estimate -> control
-    -> COMMAND k out -> bookkeeping into preallocated arrays
+    -> soft limits -> COMMAND k out -> bookkeeping into a fixed block
 
-Older samples found in the same read are skipped and counted as missed (never burst).
-Nothing in the tick blocks except the wait for the next sample, allocates beyond small
-tuples, or touches the disk; recording hands packed bytes to another process.
+Older samples found in the same read are skipped and counted as missed (never burst). The
+link timeout and the bad-frame rate are checked by the clock on every pass, with or without a
+sample. Nothing in the tick blocks except the wait for the next sample, allocates beyond
+small tuples, writes to a terminal or touches the disk: recording hands packed bytes to
+another process, and a full block of bookkeeping (1024 ticks) is folded into the run's
+metrics after that tick's command is out, so memory stays bounded whatever the duration.
 
 On every way out — normal end, a fault bit, a soft limit, too many lost samples or bad
 frames, link loss, an exception, Ctrl-C, SIGTERM — ``_safe_stop`` commands 0 V and DISARMs
@@ -29,22 +32,33 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from drivers.codec import Ack, Mode, Sample, Status, seq_diff
-from drivers.host import HostSession, LinkState
+from drivers.codec import Sample, Status, seq_diff
+from drivers.host import LinkState
 from hil.config import Config
 from hil.errors import RunError
 from hil.pipeline import ControlPipeline
-from hil.report import RunTrace, make_report
+from hil.report import LatencyHistogram, RunMetrics
 from hil.runtime.rt import cpu_latency_setting, quiet_gc, realtime, set_timer_slack_ns
+from hil.runtime.session import DeviceSession, fault_text
 from hil.runtime.transport import LinkLost
-from hil.sensors import SensorScales, mv_to_volts
-from hil.simulate import SafetyLimits
+from hil.safety import SafetyLimits
+from hil.sensors import mv_to_volts
 
-__all__ = ["Runner", "RunResult", "Interrupted"]
+__all__ = ["Runner", "RunResult", "Interrupted", "BLOCK_TICKS"]
 
 WAKE_MARGIN_S = 0.0003
 """A free-run host sleeps until this long before the next sample is due, then polls (s),
 where idle CPUs may halt; where they poll (the CPU latency request) it just sleeps."""
+
+BLOCK_TICKS = 1024
+"""Ticks of bookkeeping the loop holds before it folds them into the run's metrics and
+timing histograms: the loop's memory is this block, whatever the run's length."""
+
+CHECK_EVERY_S = 1.0
+"""How often the loop checks the link's bad-frame rate, by the clock (s)."""
+
+MAX_EVENTS = 10_000
+"""Events kept in the result (the recording gets every one)."""
 
 # Plain ints: an IntFlag operation costs a microsecond in the per-tick path.
 _ARMED, _FAULT, _STALE = int(Status.ARMED), int(Status.FAULT), int(Status.STALE)
@@ -59,11 +73,14 @@ class Interrupted(RunError):
 
 @dataclass
 class RunResult:
-    """What a run leaves: the trace, timing arrays, counters, events, and how it ended."""
+    """What a run leaves: its metrics and timing (accumulated as it ran, in bounded memory),
+    counters, events, and how it ended. Every tick is in the recording."""
 
-    trace: RunTrace
-    lateness_us: np.ndarray
-    compute_us: np.ndarray
+    metrics: RunMetrics
+    lateness_us: LatencyHistogram = field(default_factory=LatencyHistogram)
+    compute_us: LatencyHistogram = field(default_factory=LatencyHistogram)
+    ticks: int = 0
+    """Ticks the run reached (the last sample's tick + 1; skipped ticks included)."""
     missed_ticks: int = 0
     stale_commands: int = 0
     device_slips: int = 0
@@ -72,20 +89,19 @@ class RunResult:
     link: dict = field(default_factory=dict)
     device: dict = field(default_factory=dict)
     events: list = field(default_factory=list)
+    events_dropped: int = 0
     failure: RunError | None = None
     phase: str = "done"
     safe_stop: str = ""
     scheduling: str = "normal"
 
-    def report(self, windows, limit_v: float, scenario: str) -> dict:
-        rep = make_report(self.trace, windows, limit_v, scenario)
-        n = self.trace.n
-        late = self.lateness_us[:n]
+    def report(self, scenario: str) -> dict:
+        rep = self.metrics.report(scenario)
+        late, comp = self.lateness_us, self.compute_us
         rep["timing"] = {
-            "lateness_us_p50": _pct(late, 50), "lateness_us_p99": _pct(late, 99),
-            "lateness_us_p999": _pct(late, 99.9),
-            "compute_us_p50": _pct(self.compute_us[:n], 50),
-            "compute_us_p99": _pct(self.compute_us[:n], 99),
+            "lateness_us_p50": late.percentile(50), "lateness_us_p99": late.percentile(99),
+            "lateness_us_p999": late.percentile(99.9),
+            "compute_us_p50": comp.percentile(50), "compute_us_p99": comp.percentile(99),
             "missed_ticks": self.missed_ticks, "stale_commands": self.stale_commands,
             "device_slips": self.device_slips,
             "device_slip_ms": round(self.device_slip_us / 1000, 1),
@@ -99,10 +115,6 @@ class RunResult:
         return rep
 
 
-def _pct(a: np.ndarray, q: float) -> float | None:
-    return round(float(np.percentile(a, q)), 1) if a.size else None
-
-
 class Runner:
     """One run of ``cfg`` against a device behind ``transport``.
 
@@ -112,51 +124,62 @@ class Runner:
         The resolved config; ``runtime.*`` keys set the link timeout, watchdog and limits.
     transport : SerialTransport or DeviceTransport
         An open byte pipe to the device.
+    windows : list of (float, float)
+        The report's extra windows (s); the metrics accumulate as the run goes.
     on_tick : callable, optional
         ``on_tick(k, pipeline, sample, timing, counters)`` after each tick's command went out
         (recording). ``timing`` is ``(t_rx_ns, compute_ns, lateness_ns, missed_ticks,
         stale_commands)`` (the last two running totals), ``counters`` is ``(frames,
         bad_frames, samples_lost)``.
     on_event : callable, optional
-        ``on_event(level, name, message)`` for state changes, warnings and faults.
-    progress : callable, optional
-        ``progress(k, result)`` about four times a second, for a live line on a terminal.
+        ``on_event(level, name, message)`` for state changes, warnings and faults. Called
+        from the loop: it must not block (queue the message; ``hil.commands.running`` prints
+        from another thread).
     session_id : int
         The session's id (random in production; fixed in tests for reproducible bytes).
     clear_faults : bool
         ARM with clear_faults: re-arm a device whose watchdog (or another fault) latched in
         an earlier run. Never automatic: the user asks for it (``hil run --clear-faults``).
+
+    ``live`` is ``[k, yaw error rad, pitch error rad, largest lateness µs since it was last
+    reset]``, updated every tick for a progress line that another thread prints.
     """
 
-    def __init__(self, cfg: Config, transport, *, on_tick: Callable | None = None,
-                 on_event: Callable | None = None, progress: Callable | None = None,
-                 session_id: int = 1, clear_faults: bool = False):
+    def __init__(self, cfg: Config, transport, *, windows=(), on_tick: Callable | None = None,
+                 on_event: Callable | None = None, session_id: int = 1,
+                 clear_faults: bool = False):
         self.cfg = cfg
         self.transport = transport
         self.on_tick = on_tick
         self.on_event = on_event
-        self.progress = progress
-        self.session = HostSession(session_id)
+        rt = cfg["runtime"]
+        self.link = DeviceSession(transport, session_id, rt["handshake_timeout_ms"] / 1000.0,
+                                  self._event)
+        self.session = self.link.host
         self.pipe = ControlPipeline(cfg)
         self.limits = SafetyLimits(cfg)
-        rt = cfg["runtime"]
         self.link_timeout_s = rt["link_timeout_ms"] / 1000.0
-        self.handshake_timeout_s = rt["handshake_timeout_ms"] / 1000.0
         self.watchdog_us = int(rt["watchdog_ms"] * 1000)
         self.max_lost = rt["max_consecutive_lost_samples"]
         self.max_bad_fraction = rt["max_bad_frame_fraction"]
         self.warn_bad_fraction = rt["warn_bad_frame_fraction"]
         self.clear_faults = clear_faults
         self.phase = "connect"
-        self._last_ref = None
-        self._stopped = False
+        self.live = [0, 0.0, 0.0, 0.0]
+        self.result = RunResult(RunMetrics(cfg["scenario.rate_hz"], list(windows),
+                                           cfg["plant.input_limit_v"]))
         self._ended_in: str | None = None
         self._spin_before_sample = True
+        self._lockstep = False
 
     # --- events ----------------------------------------------------------------------------
 
     def _event(self, level: str, name: str, message: str) -> None:
-        self.result.events.append((time.time_ns(), level, name, message))
+        res = self.result
+        if len(res.events) < MAX_EVENTS:
+            res.events.append((time.time_ns(), level, name, message))
+        else:
+            res.events_dropped += 1
         if self.on_event is not None:
             self.on_event(level, name, message)
 
@@ -166,134 +189,49 @@ class Runner:
 
     # --- the session -----------------------------------------------------------------------
 
-    def _exchange_until(self, ok: Callable[[], bool], what: str, timeout_s: float,
-                        resend: Callable[[], bytes] | None = None) -> None:
-        """Read and feed until ``ok()`` or the session is refused/lost, or ``timeout_s``.
-
-        ``resend``: the request again (a lost reply leaves it unanswered, protocol.md §13),
-        sent each quarter of ``timeout_s`` without an answer.
-        """
-        end = time.monotonic() + timeout_s
-        again = time.monotonic() + timeout_s / 4
-        s = self.session
-        while not ok():
-            if s.state in (LinkState.REFUSED, LinkState.LOST, LinkState.FAULTED):
-                raise RunError(f"{what}: {s.reason}")
-            if s.last_nack is not None and s.state in (LinkState.OPEN, LinkState.READY) \
-                    and s.reason:
-                raise RunError(f"{what}: {s.reason}")
-            if resend is not None and time.monotonic() >= again:
-                again = time.monotonic() + timeout_s / 4
-                self.transport.write(resend())
-            left = end - time.monotonic()
-            if left <= 0:
-                raise LinkLost(f"{what}: no answer from the device within "
-                               f"{timeout_s * 1000:.0f} ms")
-            s.feed(self.transport.read(min(left, 0.05)))
-
     def _open(self) -> None:
-        s, tr = self.session, self.transport
+        link = self.link
         self._set_phase("handshake")
-        tr.write(s.hello())
-        self._exchange_until(lambda: s.state is LinkState.OPEN, "handshake",
-                             self.handshake_timeout_s,
-                             resend=lambda: s.hello() if s.identity is None else b"")
-        ident = s.identity
-        self.result.device = {
-            "proto": f"{ident.proto_major}.{ident.proto_minor}",
-            "firmware": f"{ident.firmware_version >> 16}."
-                        f"{(ident.firmware_version >> 8) & 0xFF}.{ident.firmware_version & 0xFF}",
-            "device_uid": f"0x{ident.device_uid:016x}", "reset_cause": int(ident.reset_cause),
-            **getattr(tr, "describe", dict)(),
-        }
-        latency = self.result.device.get("ftdi_latency_timer_ms")
-        if latency is not None and latency > 1:
-            self._event("warning", "ftdi", f"the FTDI latency timer is {latency} ms: samples "
-                        "arrive in bursts. Set it to 1 ms (echo 1 > /sys/bus/usb-serial/"
-                        "devices/ttyUSBn/latency_timer, or a udev rule)")
+        self.result.device = link.open()
         self._set_phase("configure")
         rate = self.cfg["scenario.rate_hz"]
         period_us = int(round(1e6 / rate))
         limit_mv = int(round(self.cfg["plant.input_limit_v"] * 1000))
-        tr.write(s.configure(period_us, self.watchdog_us, limit_mv))
-        self._exchange_until(lambda: s.state is LinkState.READY, "configure",
-                             self.handshake_timeout_s,
-                             resend=lambda: s.configure(period_us, self.watchdog_us, limit_mv))
-        rep = s.config
-        if rep.tick_period_us != period_us:
-            raise RunError(f"configure: the device runs at {rep.tick_period_us} µs per tick, "
-                           f"the config asks {period_us} µs (scenario.rate_hz = {rate:g})")
+        try:
+            rep = link.configure(period_us, self.watchdog_us, limit_mv)
+        except RunError as exc:
+            if "µs per tick" in str(exc):
+                raise RunError(f"{exc} (scenario.rate_hz = {rate:g})") from None
+            raise
         # Scale factors travel once, in the config report: the device is the authority.
-        scales = SensorScales(rep.enc_yaw_counts_per_rev, rep.tacho_tail_nrad_s_per_count / 1e9)
-        if scales != self.pipe.scales:
-            self._event("warning", "scales", f"device scale factors {scales} differ from the "
-                        f"config's {self.pipe.scales}; using the device's")
-            self.pipe.scales = scales
-        self.result.device.update({
-            "tick_period_us": rep.tick_period_us, "watchdog_us": rep.watchdog_us,
-            "voltage_limit_mv": rep.voltage_limit_mv, "mode": int(rep.mode),
-            "delay_ticks": rep.delay_ticks})
-        self._lockstep = rep.mode == Mode.LOCKSTEP
+        pipe = self.pipe
+        cpr = (rep.enc_yaw_counts_per_rev, rep.enc_pitch_counts_per_rev)
+        tacho = (rep.tacho_tail_nrad_s_per_count / 1e9, rep.tacho_main_nrad_s_per_count / 1e9)
+        if cpr != pipe.rig.counts_per_rev or tacho != pipe.rig.rad_s_per_count:
+            self._event("warning", "scales", (
+                f"the device's scale factors differ from the config's: encoders {cpr[0]}, "
+                f"{cpr[1]} counts/rev (config sensors.encoder_counts_per_rev "
+                f"{pipe.rig.counts_per_rev[0]}), tachos {tacho[0]:g}, {tacho[1]:g} rad/s per "
+                f"count (config sensors.tacho_rad_s_per_count {pipe.rig.rad_s_per_count[0]:g})"
+                "; using the device's"))
+            pipe.rig = pipe.rig.with_scales(cpr, tacho)
+        self.result.device = link.device
+        self._lockstep = link.lockstep
 
     def _arm(self) -> None:
-        s, tr = self.session, self.transport
         self._set_phase("arm")
-        if self.clear_faults and s.identity is not None and s.identity.faults:
-            self._event("warning", "clear_faults", f"clearing the device's latched faults "
-                        f"0x{s.identity.faults:04x} as asked (--clear-faults)")
-        tr.write(s.arm(clear_faults=self.clear_faults))
-        self._exchange_until(lambda: s.state is LinkState.ARMED, "arm", self.handshake_timeout_s,
-                             resend=lambda: s.arm(clear_faults=self.clear_faults))
-        if self._lockstep and s.last_sample is not None:
-            # A lockstep device ticks on the command answering its last sample.
-            tr.write(s.command(s.last_sample.seq, 0, 0))
-            self._last_ref = s.last_sample.seq
+        self.link.arm(clear_faults=self.clear_faults)
 
     def _safe_stop(self) -> None:
         """0 V and DISARM while the link is open, then close it. Never raises; once only."""
-        if self._stopped:
-            return
-        self._stopped = True
-        s, tr = self.session, self.transport
-        self.phase = "stopping"
-        outcome = "nothing to stop: the device was never armed"
-        try:
-            if s.state not in (LinkState.CLOSED, LinkState.REFUSED):
-                ref = self._last_ref if self._last_ref is not None else (
-                    s.last_sample.seq if s.last_sample is not None else 0)
-                tr.write(s.command(ref, 0, 0))
-                tr.write(s.disarm())
-                disarm_seqs = {s.last_seq}
-                outcome = "commanded 0 V and DISARM; no acknowledgement"
-                end = time.monotonic() + 0.2
-                again = time.monotonic() + 0.05
-                while time.monotonic() < end:
-                    # The ACK of a DISARM we sent, not a state: a lost session (a reboot, a
-                    # loopback port) is not armed either, and acknowledged nothing.
-                    if any(type(m) is Ack and m.ref_seq in disarm_seqs
-                           for m in s.feed(tr.read(0.02))):
-                        outcome = "commanded 0 V and DISARM; the device acknowledged"
-                        break
-                    if time.monotonic() >= again:  # a lost frame either way: again
-                        again = time.monotonic() + 0.05
-                        tr.write(s.disarm())
-                        disarm_seqs.add(s.last_seq)
-        except Exception as exc:  # the link is gone: the device watchdog takes over
-            outcome = (f"commanded 0 V and DISARM as far as the link allowed ({exc}); the "
-                       "device's watchdog zeroes the outputs")
-        finally:
-            tr.close()
-        self.result.safe_stop = outcome
-        self._event("info", "safe_stop", outcome)
+        if not self.link.stopped:
+            self.phase = "stopping"
+        self.result.safe_stop = self.link.safe_stop()
 
     # --- the loop --------------------------------------------------------------------------
 
     def run(self) -> RunResult:
         """Run the scenario; returns the result (``result.failure`` set if it failed)."""
-        cfg = self.cfg
-        ticks = cfg.ticks
-        self.result = RunResult(RunTrace.allocate(ticks, cfg["scenario.rate_hz"]),
-                                np.zeros(ticks), np.zeros(ticks))
         set_timer_slack_ns(1)
         try:
             # Collect before ARM: a full collection (tens of ms on a loaded machine) right
@@ -307,7 +245,7 @@ class Runner:
                     try:
                         self._arm()
                         self._set_phase("running")
-                        self._loop(ticks)
+                        self._loop(self.cfg.ticks)
                     finally:
                         self._ended_in = self.phase  # what a failure message names
                         self._safe_stop()
@@ -356,29 +294,65 @@ class Runner:
     def _finish_counters(self) -> None:
         c = self.session.counters
         self.result.samples_lost = self.session.samples_lost
-        self.result.link = {"frames": c.frames, "bad_frames": c.errors, "cobs": c.cobs,
-                            "length": c.length, "crc": c.crc, "unknown": c.unknown,
-                            "overflow": c.overflow, "samples_lost": self.session.samples_lost,
+        self.result.link = {"frames": c.frames, "bad_frames": c.damaged, "cobs": c.cobs,
+                            "length": c.length, "crc": c.crc, "overflow": c.overflow,
+                            "unknown_types": c.unknown,
+                            "samples_lost": self.session.samples_lost,
                             "samples_out_of_order": self.session.samples_out_of_order}
 
+    def _check_link(self, marks: list[int]) -> None:
+        """Once a second, by the clock: the damaged frames of the last second against the
+        limits, and a first unknown message type (a device of a newer minor version, §11:
+        counted apart, warned about once, never an abort)."""
+        c = self.session.counters
+        frames, damaged, unknown = c.frames, c.damaged, c.unknown
+        d_frames, d_damaged = frames - marks[0], damaged - marks[1]
+        total = d_frames + d_damaged + (unknown - marks[2])
+        if unknown and not marks[3]:
+            marks[3] = 1
+            self._event("warning", "unknown_types", (
+                f"the device sends message types this host does not know ({unknown} frames "
+                "so far): a device of a newer protocol minor version? They are ignored "
+                "(link.unknown_types)"))
+        marks[0], marks[1], marks[2] = frames, damaged, unknown
+        if total and d_damaged / total > self.max_bad_fraction:
+            raise RunError(f"{d_damaged} of {total} frames bad in the last second (limit "
+                           f"runtime.max_bad_frame_fraction = {self.max_bad_fraction:g})")
+        if total and d_damaged / total > self.warn_bad_fraction:
+            self._event("warning", "link", f"{d_damaged} of {total} frames bad in the last "
+                        "second")
+
+    def _fold(self, block: np.ndarray, late: np.ndarray, comp: np.ndarray, n: int) -> None:
+        res = self.result
+        res.metrics.add(block[:n])
+        res.lateness_us.add(late[:n])
+        res.compute_us.add(comp[:n])
+
     def _loop(self, ticks: int) -> None:
-        s, tr, pipe, res = self.session, self.transport, self.pipe, self.result
-        tr_arr = res.trace
-        rows = tr_arr.rows
-        late_arr, comp_arr = res.lateness_us, res.compute_us
+        block = np.zeros((BLOCK_TICKS, 9))
+        late_blk, comp_blk = np.zeros(BLOCK_TICKS), np.zeros(BLOCK_TICKS)
+        self._bi = 0  # rows of the block filled (the fold of a run that ends takes them)
+        try:
+            self._ticks(ticks, block, late_blk, comp_blk)
+        finally:
+            self._fold(block, late_blk, comp_blk, self._bi)
+
+    def _ticks(self, ticks: int, block: np.ndarray, late_blk: np.ndarray,
+               comp_blk: np.ndarray) -> None:
+        s, tr, pipe, res, link = self.session, self.transport, self.pipe, self.result, self.link
+        feed, write, command = s.feed, tr.write, s.command
         Ts = self.cfg.sample_time_s
-        clock = time.perf_counter_ns
-        limits = self.limits
+        clock, monotonic = time.perf_counter_ns, time.monotonic
+        guard = self.limits.guard
         timeout = self.link_timeout_s
+        live = self.live
         last_k = -1
         last_seq = 0
         min_offset = None
-        next_progress = 0
-        progress_every = max(1, int(0.25 / Ts))
-        check_every = max(1, int(1.0 / Ts))
-        next_check = check_every
-        frames_mark = errors_mark = 0
-        last_rx = time.monotonic()
+        bi = 0
+        marks = [0, 0, 0, 0]  # frames, damaged, unknown at the last check; warned of unknown
+        next_check = monotonic() + CHECK_EVERY_S
+        last_rx = monotonic()
         lockstep = self._lockstep
         period_ns = round(Ts * 1e9)
         period_us = round(Ts * 1e6)
@@ -389,30 +363,42 @@ class Runner:
         while True:
             data = tr.read(timeout, wake)
             t_rx = clock()
-            if not data:
-                if time.monotonic() - last_rx > timeout:
-                    raise LinkLost(f"no sample for {timeout * 1000:.0f} ms "
+            sample = None
+            if data:
+                msgs = feed(data)
+                state = s.state
+                if state is not LinkState.ARMED:
+                    if state is LinkState.FAULTED:
+                        raise RunError(f"device fault: {fault_text(s)}")
+                    if state is LinkState.LOST:
+                        raise LinkLost(f"device lost: {s.reason}")
+                for m in msgs:
+                    if type(m) is Sample:
+                        sample = m
+                if sample is not None and not sample.status & _ARMED:
+                    if sample.status & _FAULT:
+                        raise RunError(f"device fault: {fault_text(s, sample.status)}")
+                    if last_k >= 0:  # newer than an armed sample: the device disarmed
+                        raise RunError(
+                            f"lost arm: the device sent an unarmed sample (status "
+                            f"0x{sample.status:04x}, no fault bit) after {last_k + 1} armed "
+                            "ticks; it stopped driving the motors on its own (a reset of its "
+                            "output stage, a DISARM from elsewhere, or its firmware)")
+                    sample = None  # sent before the ARM took effect
+            now = monotonic()
+            if now >= next_check:
+                next_check = now + CHECK_EVERY_S
+                self._check_link(marks)
+            if sample is None:
+                # Checked on every pass: a stream of bytes without a valid armed sample (bad
+                # frames, other messages, unarmed samples) times out as silence does.
+                if now - last_rx > timeout:
+                    what = "armed sample" if data else "sample"
+                    raise LinkLost(f"no {what} for {timeout * 1000:.0f} ms "
                                    f"(runtime.link_timeout_ms): the link is lost")
                 continue
-            msgs = s.feed(data)
-            state = s.state
-            if state is not LinkState.ARMED:
-                if state is LinkState.FAULTED:
-                    raise RunError(f"device fault: {_fault_text(s)}")
-                if state is LinkState.LOST:
-                    raise LinkLost(f"device lost: {s.reason}")
-            sample = None
-            for m in msgs:
-                if type(m) is Sample:
-                    sample = m
-            if sample is None:
-                continue
-            last_rx = time.monotonic()
+            last_rx = now
             status = sample.status
-            if not status & _ARMED:
-                if status & _FAULT:
-                    raise RunError(f"device fault: {_fault_text(s, sample.status)}")
-                continue  # samples streamed before the ARM took effect
             if last_k < 0:
                 k = 0
             else:
@@ -434,11 +420,13 @@ class Runner:
                 raise RunError(f"sensor out of range at t = {k * Ts:.3f} s (the device clamped "
                                f"a reading: encoders {sample.enc_yaw}, {sample.enc_pitch}, "
                                f"tachos {sample.tacho_tail}, {sample.tacho_main} counts)")
-            counts = (sample.enc_yaw, sample.enc_pitch, sample.tacho_tail, sample.tacho_main)
-            mv_eff = (sample.u_tail_mv, sample.u_main_mv)
-            mv = pipe.tick(k, counts, mv_eff, advance=False)
-            tr.write(s.command(sample.seq, mv[0], mv[1]))
-            self._last_ref = sample.seq
+            pipe.tick(k, (sample.enc_yaw, sample.enc_pitch, sample.tacho_tail,
+                          sample.tacho_main), (sample.u_tail_mv, sample.u_main_mv),
+                      advance=False)
+            reason = guard(pipe)  # the soft limits before the write: 0 V on a crossing
+            mv = pipe.mv
+            write(command(sample.seq, mv[0], mv[1]))
+            link.last_ref = sample.seq
             t_done = clock()
             # While the device works: the controller's state advance and the estimator's
             # prediction for the next sample (the same arithmetic as a plain tick).
@@ -464,47 +452,26 @@ class Runner:
                     wake = (sample.t_us * 1000 + period_ns + min_offset - clock()) / 1e9 \
                         - WAKE_MARGIN_S
             si, ref, ureq = pipe.si, pipe.ref, pipe.ctl_state.u_requested
-            rows[k] = (k * Ts, ref[0], ref[1], si[0], si[1], ureq[0], ureq[1],
-                       mv_to_volts(mv[0]), mv_to_volts(mv[1]))
-            late_arr[k] = late_ns / 1000.0
-            comp_arr[k] = (t_done - t_rx) / 1000.0
-            tr_arr.n = k + 1
-            if missed:  # fill the skipped rows: hold the last values
-                rows[last_k + 1:k] = rows[last_k]
-                rows[last_k + 1:k, 0] = np.arange(last_k + 1, k) * Ts
+            block[bi] = (k * Ts, ref[0], ref[1], si[0], si[1], ureq[0], ureq[1],
+                         mv_to_volts(mv[0]), mv_to_volts(mv[1]))
+            late_us = late_ns / 1000.0
+            late_blk[bi] = late_us
+            comp_blk[bi] = (t_done - t_rx) / 1000.0
+            bi += 1
+            self._bi = bi
             last_k = k
+            res.ticks = k + 1
+            live[0], live[1], live[2] = k, ref[0] - si[0], ref[1] - si[1]
+            if late_us > live[3]:
+                live[3] = late_us
             if self.on_tick is not None:
                 c = s.counters
                 self.on_tick(k, pipe, sample, (t_rx, t_done - t_rx, late_ns, res.missed_ticks,
                                                res.stale_commands),
-                             (c.frames, c.errors, s.samples_lost))
-            xh = pipe.x_hat
-            reason = limits.check(si[0], si[1], xh[2], xh[3])
+                             (c.frames, c.damaged, s.samples_lost))
             if reason is not None:
-                raise RunError(f"limit exceeded at t = {k * Ts:.3f} s: {reason}")
-            if k >= next_check:
-                next_check = k + check_every
-                c = s.counters
-                frames, errors = c.frames - frames_mark, c.errors - errors_mark
-                frames_mark, errors_mark = c.frames, c.errors
-                total = frames + errors
-                if total and errors / total > self.max_bad_fraction:
-                    raise RunError(f"{errors} of {total} frames bad in the last second "
-                                   f"(limit runtime.max_bad_frame_fraction = "
-                                   f"{self.max_bad_fraction:g})")
-                if total and errors / total > self.warn_bad_fraction:
-                    self._event("warning", "link", f"{errors} of {total} frames bad in the "
-                                "last second")
-            if self.progress is not None and k >= next_progress:
-                next_progress = k + progress_every
-                self.progress(k, res)
-
-
-def _fault_text(s: HostSession, status: int | None = None) -> str:
-    bits = []
-    st = status if status is not None else (s.last_sample.status if s.last_sample else 0)
-    if st & Status.WATCHDOG:
-        bits.append("watchdog expired")
-    if st & Status.FAULT and not bits:
-        bits.append("fault latched")
-    return ", ".join(bits) or s.reason or "device reported a fault"
+                raise RunError(f"limit exceeded at t = {k * Ts:.3f} s: {reason}; this tick "
+                               "commanded 0 V")
+            if bi == BLOCK_TICKS:  # after the command: the fold is off the round trip
+                self._fold(block, late_blk, comp_blk, bi)
+                self._bi = bi = 0
