@@ -18,10 +18,14 @@ from dataclasses import dataclass, fields, replace
 from drivers.codec import PROTOCOL_MAJOR, SCHEMA_HASH, ResetCause
 from drivers.device import DeviceCore, PlantPort
 
-__all__ = ["Faults", "FakeDevice", "SENSORS", "parse_faults"]
+__all__ = ["Faults", "FakeDevice", "SENSORS", "OUTPUTS", "CHANNELS", "parse_faults"]
 
 SENSORS = ("enc_yaw", "enc_pitch", "tacho_tail", "tacho_main")
 """Sensor names for ``stuck`` and ``out_of_range`` (or ``all``)."""
+OUTPUTS = ("out_tail", "out_main")
+"""Output names for ``invert``."""
+CHANNELS = SENSORS + OUTPUTS
+"""Every channel of the bridge, as ``invert`` (and the config's ``rig:`` section) name them."""
 
 # Readings outside the wire fields (int32 encoders, int16 tachos): the device saturates them.
 _OUT_OF_RANGE = (2**31 + 1000, -(2**31) - 1000, 40_000, -40_000)
@@ -67,6 +71,12 @@ class Faults:
         Sensor that reads outside its wire field from ``out_of_range_at_s`` on.
     out_of_range_at_s : float
         When the sensor goes out of range (s).
+    invert : str or None
+        Channels wired the other way round, comma-separated (``enc_yaw``, ``enc_pitch``,
+        ``tacho_tail``, ``tacho_main``, ``out_tail``, ``out_main``): a sensor reads the
+        negated value; an output drives its rotor with the negated voltage while the SAMPLE
+        still reports the commanded one (the device cannot know). ``hil probe --bump`` names
+        such a channel.
     seed : int
         Seed of the random choices.
 
@@ -89,6 +99,7 @@ class Faults:
     stuck_at_s: float = 0.0
     out_of_range: str | None = None
     out_of_range_at_s: float = 0.0
+    invert: str | None = None
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -100,8 +111,18 @@ class Faults:
             sensor = getattr(self, name)
             if sensor is not None and sensor not in (*SENSORS, "all"):
                 raise ValueError(f"{name}={sensor}: expected one of {', '.join(SENSORS)}, all")
+        for channel in self.inverted:
+            if channel not in CHANNELS:
+                raise ValueError(f"invert={self.invert}: {channel!r} is not a channel; expected "
+                                 f"one or more of {', '.join(CHANNELS)} (comma-separated)")
         if self.delay_s < 0.0 or self.garbage_max < 1:
             raise ValueError("delay_s must be >= 0 and garbage_max >= 1")
+
+
+    @property
+    def inverted(self) -> tuple[str, ...]:
+        """The channels of ``invert``."""
+        return tuple(c.strip() for c in self.invert.split(",")) if self.invert else ()
 
 
 def parse_faults(items: list[str], base: Faults | None = None) -> Faults:
@@ -145,6 +166,10 @@ class _FaultyPlant:
         self._plant.reset()
 
     def advance(self, u_tail_v: float, u_main_v: float) -> None:
+        inverted = self._fake.faults.inverted
+        if inverted:
+            u_tail_v = -u_tail_v if "out_tail" in inverted else u_tail_v
+            u_main_v = -u_main_v if "out_main" in inverted else u_main_v
         self._plant.advance(u_tail_v, u_main_v)
 
     def start(self) -> None:
@@ -153,6 +178,9 @@ class _FaultyPlant:
     def read(self) -> tuple[int, int, int, int]:
         values = list(self._plant.read())
         f, t = self._fake.faults, self._fake.time_s
+        for i, name in enumerate(SENSORS):  # the wiring first: a reversed channel reads -x
+            if name in f.inverted:
+                values[i] = -values[i]
         if f.stuck is not None and t >= f.stuck_at_s:
             if self._stuck_values is None:
                 self._stuck_values = tuple(values)

@@ -21,6 +21,7 @@ COMMAND_MODULES = {
     "drivers.cli_emulate": ("emulate", "fake-device"),
     "hil.commands.dry_run": ("dry-run",),
     "hil.commands.run": ("run",),
+    "hil.commands.probe": ("probe",),
     "hil.commands.replay": ("replay",),
     "hil.commands.report": ("report",),
     "hil.commands.recover": ("recover",),

@@ -346,6 +346,25 @@ SCHEMA: dict = {
                ("out_main", "main output", "a positive command gives positive main thrust "
                 "(+pitch)"))},
     },
+    "probe": {
+        "bump_v": Number(0.5, "hil probe --bump: the pulse voltage, and the device's voltage "
+                         "limit while it bumps (V)", lo=0, lo_open=True, hi=2.5),
+        "pulse_s": Number(0.8, "hil probe --bump: how long each rotor is driven at +bump_v (s)",
+                          lo=0.05, hi=5),
+        "tail_brake_s": Number(0.6, "hil probe --bump: then the tail at -bump_v this long, "
+                               "which stops the yaw the pulse started (s; 0: none)", lo=0,
+                               hi=5),
+        "settle_s": Number(1.5, "hil probe --bump: 0 V this long after each rotor (s)", lo=0.2,
+                           hi=30),
+        "min_speed_rad_s": Number(5.0, "hil probe --bump: a tacho must move at least this much "
+                                  "during a pulse (rad/s)", lo=0, lo_open=True),
+        "min_angle_deg": Number(0.5, "hil probe --bump: the beam must move at least this much "
+                                "by the end of a pulse (deg)", lo=0, lo_open=True),
+        "still_deg": Number(0.5, "hil probe --bump: the beam counts as still when both angles "
+                            "stay within this over half a second (deg)", lo=0, lo_open=True),
+        "still_timeout_s": Number(15.0, "hil probe --bump: how long to wait for a still beam "
+                                  "before arming (s)", lo=0.5),
+    },
     "runtime": {
         "link_timeout_ms": Number(100.0, "no sample for this long: the link is lost (ms)", lo=1),
         "handshake_timeout_ms": Number(1000.0, "wait for each handshake answer (ms)", lo=1),
@@ -739,6 +758,9 @@ def _check_semantics(cfg: Config) -> None:
         raise ConfigError("rig.enc_yaw.zero.kind", "rest is the pitch encoder's zero (the beam "
                           "hangs at its rest pitch at power-on); the yaw has no rest position: "
                           "use counts or power_on")
+    if cfg["probe.bump_v"] > cfg["plant.input_limit_v"]:
+        raise ConfigError("probe.bump_v", f"{cfg['probe.bump_v']} V is above the input limit "
+                          f"plant.input_limit_v = {cfg['plant.input_limit_v']} V")
     for key in ("limits.yaw_deg", "limits.pitch_deg"):
         lo, hi = cfg[key]
         if not lo < hi:

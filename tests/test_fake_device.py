@@ -208,6 +208,30 @@ def test_an_out_of_range_sensor_is_saturated_and_flagged():
     assert all(s.tacho_tail == 0 for s in after)
 
 
+def test_an_inverted_sensor_reads_the_negated_value():
+    plain, inverted = Bench(), Bench(Faults(invert="enc_yaw,tacho_main"))
+    for b in (plain, inverted):
+        b.ready(arm=True)
+        b.run_to(200_000, answer=(2000, 2000))
+    pairs = list(zip(plain.samples(), inverted.samples()))
+    assert len(pairs) > 150 and any(p.enc_yaw != 0 for p, _ in pairs)
+    assert all(i.enc_yaw == -p.enc_yaw and i.tacho_main == -p.tacho_main for p, i in pairs)
+    assert all(i.enc_pitch == p.enc_pitch and i.tacho_tail == p.tacho_tail for p, i in pairs)
+
+
+def test_an_inverted_output_drives_the_rotor_backwards_but_reports_the_command():
+    plain, inverted = Bench(), Bench(Faults(invert="out_tail"))
+    for b in (plain, inverted):
+        b.ready(arm=True)
+        b.run_to(200_000, answer=(2000, 0))
+    pairs = list(zip(plain.samples(), inverted.samples()))[50:]
+    # The device cannot know: the voltage in effect it reports is the commanded one...
+    assert all(i.u_tail_mv == p.u_tail_mv == 2000 for p, i in pairs)
+    # ...while the rotor (and the yaw it pushes) goes the other way.
+    assert all(i.tacho_tail == -p.tacho_tail and i.enc_yaw == -p.enc_yaw for p, i in pairs)
+    assert pairs[-1][0].enc_yaw > 0
+
+
 def test_the_same_seed_gives_the_same_faults():
     def wire(seed: int) -> bytes:
         b = Bench(Faults(seed=seed))
@@ -230,6 +254,7 @@ def test_parse_faults_reads_cli_switches():
     ("garbage_max=1.5", "not an integer"),
     ("drop=1.5", "probability"),
     ("stuck=elbow", "expected one of"),
+    ("invert=enc_yaw,elbow", "'elbow' is not a channel"),
 ])
 def test_parse_faults_refuses_bad_switches_in_one_line(item, match):
     with pytest.raises(ValueError, match=match) as info:

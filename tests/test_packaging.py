@@ -60,7 +60,7 @@ def test_python_m_hil_check_works_from_a_plain_checkout():
 def test_hil_without_arguments_lists_the_commands_and_exits_2():
     code, out, err = cli()
     assert code == 2 and out == ""
-    for command in ("simulate", "dry-run", "run", "replay"):
+    for command in ("simulate", "dry-run", "run", "replay", "probe"):
         assert command in err
 
 
