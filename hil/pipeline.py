@@ -21,7 +21,8 @@ class ControlPipeline:
     After ``tick`` the attributes ``x_hat`` (estimate), ``ref`` (``yaw, pitch, yaw_dot,
     pitch_dot``), ``si`` (the sample in SI units), ``u`` (saturated controller output, V) and
     ``mv`` (the command for the wire, mV: the rig's output signs applied) describe that tick;
-    ``ctl_state`` holds the controller's internals (z, zbar, eps, xi, v, vf, dhat).
+    ``u_eff`` is the input in effect from this sample on (V, the model's
+    convention); ``ctl_state`` holds the controller's internals (z, zbar, eps, xi, v, vf, dhat).
     """
 
     def __init__(self, cfg: Config):
@@ -40,6 +41,7 @@ class ControlPipeline:
         self.si = (0.0, 0.0, 0.0, 0.0)
         self.u = [0.0, 0.0]
         self.mv = (0, 0)
+        self.u_eff = (0.0, 0.0)
         self.last_k = -1
 
     def tick(self, k: int, counts: tuple[int, int, int, int], mv_in_effect: tuple[int, int],
@@ -79,7 +81,7 @@ class ControlPipeline:
         u = (ctl.step if advance else ctl.begin)(self.ctl_state, t, x, ref[:2], ref[2:], u_eff)
         lim = self.limit_v
         self.mv = rig.mv_to_wire(volts_to_mv(u[0], lim), volts_to_mv(u[1], lim))
-        self.x_hat, self.ref, self.si, self.u = x, ref, si, u
+        self.x_hat, self.ref, self.si, self.u, self.u_eff = x, ref, si, u, u_eff
         return self.mv
 
     def prepare(self) -> None:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
+from hil import build
 from hil.config import Config
 from hil.errors import RunError
 from hil.pipeline import ControlPipeline
@@ -26,12 +27,15 @@ def simulate(cfg: Config, on_tick: Callable | None = None) -> RunTrace:
     """Run ``cfg`` in-process; returns the per-tick trace.
 
     ``on_tick(k, pipeline, counts, mv_in_effect, plant)`` is called after each tick's control
-    computation (recording hooks in here). Raises ``RunError`` when a soft limit is crossed or
-    the loop diverges; the trace up to that tick is attached as ``exc.trace``.
+    computation (recording hooks in here). Raises ``RunError`` when a soft limit is crossed,
+    the loop diverges or the stuck-sensor monitor (``monitor.*``) fires; the trace up to that
+    tick is attached as ``exc.trace``.
     """
     plant = TrmsPlantPort.from_config(cfg)
     pipe = ControlPipeline(cfg)
     limits = SafetyLimits(cfg)
+    monitor = build.monitor(cfg)
+    mon_st = monitor.initial_state() if monitor is not None else None
     ticks = cfg.ticks
     tr = RunTrace.allocate(ticks, cfg["scenario.rate_hz"])
     Ts = cfg.sample_time_s
@@ -52,6 +56,10 @@ def simulate(cfg: Config, on_tick: Callable | None = None) -> RunTrace:
             on_tick(k, pipe, counts, mv_eff, plant)
         if reason is None and not math.isfinite(sum(plant.x)):
             reason = "the plant state is no longer finite (diverged)"
+        if reason is None and monitor is not None and not ideal:
+            why = monitor.update(mon_st, k, si, pipe.u_eff, pipe.x_hat)
+            if why is not None:
+                reason = f"sensor fault: {why}"
         if reason is not None:
             exc = RunError(f"t = {k * Ts:.3f} s: {reason}; motors commanded to 0 V")
             exc.trace = tr

@@ -8,7 +8,7 @@ Lifecycle (``Runner.phase``)::
 Per tick, paced by the device's sample stream (the device owns the tick):
 
     wait for bytes (select) -> deframe -> newest SAMPLE k -> estimate -> control
-    -> soft limits -> COMMAND k out -> bookkeeping into a fixed block
+    -> soft limits -> COMMAND k out -> bookkeeping into a fixed block -> stuck-sensor check
 
 Older samples found in the same read are skipped and counted as missed (never burst). The
 link timeout and the bad-frame rate are checked by the clock on every pass, with or without a
@@ -34,6 +34,7 @@ import numpy as np
 
 from drivers.codec import Sample, Status, seq_diff
 from drivers.host import LinkState
+from hil import build
 from hil.config import Config
 from hil.errors import RunError
 from hil.pipeline import ControlPipeline
@@ -158,6 +159,7 @@ class Runner:
         self.session = self.link.host
         self.pipe = ControlPipeline(cfg)
         self.limits = SafetyLimits(cfg)
+        self.monitor = build.monitor(cfg)  # the stuck-sensor check (docs/monitor.md), or None
         self.link_timeout_s = rt["link_timeout_ms"] / 1000.0
         self.watchdog_us = int(rt["watchdog_ms"] * 1000)
         self.max_lost = rt["max_consecutive_lost_samples"]
@@ -344,6 +346,9 @@ class Runner:
         Ts = self.cfg.sample_time_s
         clock, monotonic = time.perf_counter_ns, time.monotonic
         guard = self.limits.guard
+        monitor = self.monitor
+        plausible = monitor.update if monitor is not None else None
+        mon_st = monitor.initial_state() if monitor is not None else None
         timeout = self.link_timeout_s
         live = self.live
         last_k = -1
@@ -472,6 +477,10 @@ class Runner:
             if reason is not None:
                 raise RunError(f"limit exceeded at t = {k * Ts:.3f} s: {reason}; this tick "
                                "commanded 0 V")
+            if plausible is not None:  # off the round trip: this tick's command is out
+                why = plausible(mon_st, k, pipe.si, pipe.u_eff, pipe.x_hat, missed + 1)
+                if why is not None:
+                    raise RunError(f"sensor fault at t = {k * Ts:.3f} s: {why}")
             if bi == BLOCK_TICKS:  # after the command: the fold is off the round trip
                 self._fold(block, late_blk, comp_blk, bi)
                 self._bi = bi = 0
