@@ -11,11 +11,17 @@
 - ``replay_realtime_factor``: ``hil replay --verify`` of a 60 s ``hil simulate`` recording,
   simulated seconds per wall-clock second of the replay loop (median of 3), and whether it
   verified.
+- ``long_run``: one real-time ``hil dry-run`` of an hour (``TRMS_LONG_RUN_S`` seconds,
+  default 3600; recorded), with the resident memory (VmRSS) of the host process, of its
+  recording writer and of the emulator sampled every 10 s: at the first sample after the run
+  is up, at the end, and the largest; plus the report's ticks and missed ticks. The loop's
+  memory must not grow with the run's length.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import statistics
 import subprocess
 import sys
@@ -80,8 +86,83 @@ def replay_realtime_factor() -> dict:
             "verified": all(r["identical"] for r, _ in runs)}
 
 
+def _rss_kib(pid: int) -> int | None:
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            for line in f:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1])
+    except OSError:
+        return None
+    return None
+
+
+def _children(pid: int) -> list[int]:
+    try:
+        with open(f"/proc/{pid}/task/{pid}/children") as f:
+            return [int(p) for p in f.read().split()]
+    except OSError:
+        return []
+
+
+def _cmdline(pid: int) -> str:
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as f:
+            return f.read().replace(b"\0", b" ").decode(errors="replace")
+    except OSError:
+        return ""
+
+
+def long_run() -> dict:
+    seconds = float(os.environ.get("TRMS_LONG_RUN_S", "3600"))
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / "long.mcap"
+        proc = subprocess.Popen([sys.executable, "-m", "hil", "dry-run", CONFIG, "--set",
+                                 f"scenario.duration_s={seconds:g}", "-o", str(path), "--json"],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        samples: dict[str, list[tuple[float, int]]] = {"host": [], "writer": [],
+                                                        "emulator": []}
+        t0 = time.monotonic()
+        try:
+            while proc.poll() is None:
+                time.sleep(10.0)
+                t = round(time.monotonic() - t0)
+                rss = _rss_kib(proc.pid)
+                if rss is not None:
+                    samples["host"].append((t, rss))
+                for child in _children(proc.pid):
+                    kind = "emulator" if " emulate " in _cmdline(child) else "writer"
+                    rss = _rss_kib(child)
+                    if rss is not None:
+                        samples[kind].append((t, rss))
+            out, err = proc.communicate()
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.communicate()
+        if proc.returncode != 0:
+            raise RuntimeError(f"the long run failed ({proc.returncode}): {err.strip()}")
+        rep = json.loads(out)
+        size = path.stat().st_size
+    mem = {}
+    for kind, series in samples.items():
+        if series:
+            # The first sample 10 s in: the run is up and recording; the last: near its end.
+            mem[kind] = {"rss_mib_first": round(series[0][1] / 1024, 1),
+                         "rss_mib_last": round(series[-1][1] / 1024, 1),
+                         "rss_mib_max": round(max(r for _, r in series) / 1024, 1),
+                         "first_at_s": series[0][0], "last_at_s": series[-1][0]}
+    t = rep["timing"]
+    return {"duration_s": seconds, "ticks": rep["ticks"], "missed_ticks": t["missed_ticks"],
+            "missed_fraction": round(t["missed_ticks"] / max(rep["ticks"], 1), 5),
+            "device_slips": t["device_slips"], "lateness_us_p50": t["lateness_us_p50"],
+            "lateness_us_p99": t["lateness_us_p99"], "scheduling": t["scheduling"],
+            "recording_mib": round(size / 2**20, 1), "memory": mem}
+
+
 BENCHMARKS = {
     "dryrun_fast_realtime_factor": dryrun_fast_realtime_factor,
     "realtime_dryrun": realtime_dryrun,
     "replay_realtime_factor": replay_realtime_factor,
+    "long_run": long_run,
 }

@@ -126,7 +126,9 @@ class DeviceSession:
         return rep
 
     def arm(self, clear_faults: bool = False) -> None:
-        """ARM until acknowledged; a lockstep device then gets the command that starts it."""
+        """ARM until acknowledged, then a 0 V COMMAND answering the last sample: a lockstep
+        device ticks on it, and a free-running one starts its first armed tick with a fresh
+        command, not STALE (the ARM is not a command, protocol.md §8.3)."""
         s, tr = self.host, self.transport
         if clear_faults and s.identity is not None and s.identity.faults:
             self._event("warning", "clear_faults", f"clearing the device's latched faults "
@@ -134,8 +136,7 @@ class DeviceSession:
         tr.write(s.arm(clear_faults=clear_faults))
         self.exchange_until(lambda: s.state is LinkState.ARMED, "arm",
                             resend=lambda: s.arm(clear_faults=clear_faults))
-        if self.lockstep and s.last_sample is not None:
-            # A lockstep device ticks on the command answering its last sample.
+        if s.last_sample is not None:
             tr.write(s.command(s.last_sample.seq, 0, 0))
             self.last_ref = s.last_sample.seq
 
