@@ -88,7 +88,8 @@ FIELD_DOCS: dict[str, tuple[str, str]] = {
     "missed_ticks": ("", "running total of ticks skipped or lost"),
     "stale_commands": ("", "running total of ticks the device saw no new command"),
     "frames": ("", "running total of good frames received"),
-    "bad_frames": ("", "running total of bad frames (COBS, length, CRC, type)"),
+    "bad_frames": ("", "running total of damaged frames (COBS, length, CRC, overflow); "
+                   "intact frames of an unknown type are not counted here"),
     "samples_lost": ("", "running total of samples missing from the sequence"),
     "ref_yaw_rad": ("rad", "yaw reference x_d"), "ref_pitch_rad": ("rad", "pitch reference"),
     "ref_yaw_rate_rad_s": ("rad/s", "yaw reference rate"),
