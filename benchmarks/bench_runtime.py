@@ -140,10 +140,11 @@ def long_run() -> dict:
             if proc.poll() is None:
                 proc.kill()
                 proc.communicate()
-        if proc.returncode != 0:
-            raise RuntimeError(f"the long run failed ({proc.returncode}): {err.strip()}")
-        rep = json.loads(out)
-        size = path.stat().st_size
+        rep = json.loads(out) if out.strip() else {}
+        if not rep:
+            raise RuntimeError(f"the long run printed no report ({proc.returncode}): "
+                               f"{err.strip()}")
+        size = path.stat().st_size if path.exists() else 0
     mem = {}
     for kind, series in samples.items():
         if series:
@@ -153,7 +154,9 @@ def long_run() -> dict:
                          "rss_mib_max": round(max(r for _, r in series) / 1024, 1),
                          "first_at_s": series[0][0], "last_at_s": series[-1][0]}
     t = rep["timing"]
-    return {"duration_s": seconds, "ticks": rep["ticks"], "missed_ticks": t["missed_ticks"],
+    return {"duration_s": seconds, "exit_code": proc.returncode, "failed": rep.get("failed"),
+            "wall_s": round(time.monotonic() - t0, 1),
+            "ticks": rep["ticks"], "missed_ticks": t["missed_ticks"],
             "missed_fraction": round(t["missed_ticks"] / max(rep["ticks"], 1), 5),
             "device_slips": t["device_slips"], "lateness_us_p50": t["lateness_us_p50"],
             "lateness_us_p99": t["lateness_us_p99"], "scheduling": t["scheduling"],
