@@ -8,7 +8,15 @@ import numpy as np
 from hil.errors import UsageError
 from hil.report import RunTrace
 
-__all__ = ["plot_run"]
+__all__ = ["plot_run", "require_matplotlib"]
+
+
+def require_matplotlib() -> None:
+    """Raise ``UsageError`` (before any file is written) when matplotlib is missing."""
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        raise UsageError("--plot needs matplotlib: pip install 'trms-hil[plot]'") from None
 
 
 def plot_run(tr: RunTrace, out_path: str, title: str = "") -> None:

@@ -234,34 +234,40 @@ def run_metadata(cfg: Config, command: str, backend: str, device: dict | None = 
     }
 
 
-def default_recording_path(cfg: Config, command: str, folder: str | Path = "recordings") -> Path:
-    """``recordings/20261212-140312_paper_sim1_simulate.mcap`` (a new name each second)."""
-    import time
-
-    stamp = time.strftime("%Y%m%d-%H%M%S")
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    path = folder / f"{stamp}_{cfg.name}_{command}.mcap"
-    n = 1
-    while path.exists():
-        n += 1
-        path = folder / f"{stamp}_{cfg.name}_{command}_{n}.mcap"
-    return path
-
-
-def open_run_recording(cfg: Config, command: str, backend: str, path: str | Path | None):
+def open_run_recording(cfg: Config, command: str, backend: str, path: str | Path | None,
+                       force: bool = False, folder: str | Path = "recordings"):
     """Open the recording of a run: the topics, the metadata and the config attachment.
 
-    Returns ``(recorder, path)``. ``path`` ``None`` picks ``default_recording_path``.
+    Returns ``(recorder, claim)`` (``hil.outputs.Claim``: the path, and whether this run
+    created it). ``path`` ``None`` creates ``recordings/<time>_<scenario>_<command>.mcap``
+    exclusively (numbered when a run of the same second has the name); a given path is
+    refused when it exists (unless ``force``) or is not a regular file.
     """
+    import time
+
+    from hil.outputs import claim_output, create_unique
     from hil.recording import Attachment, Recorder
 
-    path = Path(path) if path is not None else default_recording_path(cfg, command)
+    if path is not None:
+        claim = claim_output(path, "-o", force)
+    else:
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        claim = create_unique(Path(folder), f"{stamp}_{_safe_name(cfg.name)}_{command}", ".mcap")
     attachments = []
     if cfg.text:
         attachments.append(Attachment(name=Path(cfg.source).name if cfg.source else
                                       "paper_sim1.yaml", data=cfg.text.encode(),
                                       media_type="application/yaml"))
-    rec = Recorder.open(path, TOPICS, run_metadata(cfg, command, backend), attachments,
-                        overwrite=True)
-    return rec, path
+    try:
+        rec = Recorder.open(claim.path, TOPICS, run_metadata(cfg, command, backend),
+                            attachments, overwrite=True)
+    except BaseException:
+        claim.discard()
+        raise
+    return rec, claim
+
+
+def _safe_name(name: str) -> str:
+    """A scenario name as part of a file name: no separators, no control characters."""
+    keep = "".join(c if c.isalnum() or c in "-_." else "_" for c in name)
+    return keep.strip(".") or "run"

@@ -37,7 +37,11 @@ def add_report_args(p: argparse.ArgumentParser) -> None:
 
 def add_record_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("-o", "--output", metavar="FILE", default=None,
-                   help="record to FILE (default: recordings/<time>_<scenario>_<command>.mcap)")
+                   help="record to FILE, a new regular file (default: a new "
+                   "recordings/<time>_<scenario>_<command>.mcap)")
+    p.add_argument("--force", action="store_true",
+                   help="with -o: replace FILE if it exists (without it an existing file is "
+                   "refused and nothing runs)")
     p.add_argument("--no-record", action="store_true", help="do not record")
 
 

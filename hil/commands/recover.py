@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from hil.errors import UsageError
+from hil.outputs import check_output_path
 from hil.recording import recover
 
 __all__ = ["add_parser", "run"]
@@ -33,8 +33,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 
 def run(args: argparse.Namespace) -> int:
     """Recover ``args.broken`` into ``args.output``; print what was kept. Returns 0."""
-    if args.output.exists() and not args.force:
-        raise UsageError(f"{args.output} exists; pass --force to replace it")
+    check_output_path(args.output, "-o", args.force)
     stats = recover(args.broken, args.output)
     state = (
         "complete (no truncation)"

@@ -39,9 +39,22 @@ def run(args) -> int:
     out_rec = path = None
     on_tick = None
     write = bool(args.overrides or args.output) and not args.no_record
+    if write and args.output is not None:
+        import os
+
+        from hil.errors import UsageError
+
+        try:
+            same = os.path.samefile(args.output, args.recording)
+        except OSError:
+            same = False
+        if same:
+            raise UsageError(f"-o {args.output} is the recording being replayed; the what-if "
+                             "goes to another file")
     if write:
-        out_rec, path = open_run_recording(cfg, "replay", f"replay of {args.recording} "
-                                           "(open loop)", args.output)
+        out_rec, claim = open_run_recording(cfg, "replay", f"replay of {args.recording} "
+                                            "(open loop)", args.output, args.force)
+        path = claim.path
         s = rec.columns(SAMPLE)
         t0 = int(s["log_time_ns"][0]) if len(s["log_time_ns"]) else time.time_ns()
         logger = TickLogger(out_rec, t0, round(cfg.sample_time_s * 1e9))

@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 
 from hil.commands.common import add_report_args, print_report, windows_from_args
+from hil.errors import UsageError
 from hil.replay import load_recording, timing_from_recording, trace_from_recording
 from hil.report import make_report
 
@@ -17,12 +18,26 @@ def add_parser(sub) -> None:
         "trajectories). A truncated recording is read up to its last complete record.")
     p.add_argument("recording", help="an MCAP recording")
     add_report_args(p)
-    p.add_argument("--plot", metavar="OUT.png", default=None, help="write the figure")
+    p.add_argument("--plot", metavar="OUT.png", default=None,
+                   help="write the figure (.png, .pdf or .svg; a new file)")
+    p.add_argument("--force", action="store_true", help="with --plot: replace the file")
     p.set_defaults(func=run)
+
+
+PLOT_SUFFIXES = (".png", ".pdf", ".svg")
 
 
 def run(args) -> int:
     windows = windows_from_args(args)
+    if args.plot:
+        from pathlib import Path
+
+        from hil.outputs import check_output_path
+
+        if Path(args.plot).suffix.lower() not in PLOT_SUFFIXES:
+            raise UsageError(f"--plot {args.plot}: the file name must end in "
+                             f"{', '.join(PLOT_SUFFIXES)} (the format is taken from it)")
+        check_output_path(Path(args.plot), "--plot", args.force)
     rec, cfg, notes = load_recording(args.recording)
     for note in notes:
         print(f"hil report: warning: {note}", file=sys.stderr)
@@ -37,9 +52,16 @@ def run(args) -> int:
     rep["events"] = [{"level": e.level, "name": e.name, "message": e.message}
                      for e in rec.events if e.level >= 3]
     if args.plot:
-        from hil.plots import plot_run
+        from hil.outputs import claim_output
+        from hil.plots import plot_run, require_matplotlib
 
-        plot_run(tr, args.plot, f"{cfg.name} ({rep['command']})")
+        require_matplotlib()
+        claim = claim_output(args.plot, "--plot", args.force)
+        try:
+            plot_run(tr, args.plot, f"{cfg.name} ({rep['command']})")
+        except BaseException:
+            claim.discard()
+            raise
         rep["plot"] = args.plot
     print_report(rep, args.json)
     if args.plot:

@@ -42,6 +42,12 @@ def run(args) -> int:
     cfg = load_from_args(args)
     port = args.port
     url = port if "://" in port else f"serial://{port}?baud={args.baud}"
+    if args.output is not None and not args.no_record:  # before the prompt: nothing runs
+        from pathlib import Path
+
+        from hil.outputs import check_output_path
+
+        check_output_path(Path(args.output), "-o", args.force)
     if not args.yes:
         _confirm(port)
     return execute(cfg, url, lambda: open_backend(url, cfg), args, "run")

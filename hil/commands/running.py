@@ -4,6 +4,7 @@ progress line, off the loop), the report."""
 from __future__ import annotations
 
 import math
+import os
 import queue
 import secrets
 import signal
@@ -136,11 +137,19 @@ def execute(cfg: Config, url: str, open_backend: Callable[[], Backend], args,
         raise UsageError("sensors.ideal: true needs the true plant state, which only hil "
                          "simulate has; a device reports encoder and tacho counts")
     console = _Console(cfg, sys.stderr, sys.stderr.isatty() and not args.json, command)
+    record = not args.no_record
+    force = getattr(args, "force", False)
+    # A file that exists (replaced with --force) is touched only once the backend is open:
+    # a run that cannot start leaves it as it was. A new one opens while the backend does.
+    replacing = record and args.output is not None and force and os.path.lexists(args.output)
     opening = _OpenInBackground(open_backend)
-    rec = path = None
+    rec = path = claim = None
     try:
-        if not args.no_record:
-            rec, path = open_run_recording(cfg, command, url, args.output)
+        if replacing:
+            opening.result()  # raises what opening raised; nothing written yet
+        if record:
+            rec, claim = open_run_recording(cfg, command, url, args.output, force)
+            path = claim.path
     except BaseException:
         opening.close()
         raise
@@ -148,9 +157,9 @@ def execute(cfg: Config, url: str, open_backend: Callable[[], Backend], args,
         backend = opening.result()
     except BaseException:
         opening.close()  # after a Ctrl-C here: once the backend is open, close it
-        if rec is not None:  # no run took place: leave no empty recording behind
+        if rec is not None:  # no run took place: leave no empty recording of ours behind
             rec.close()
-            path.unlink(missing_ok=True)
+            claim.discard()  # only a file this run created; never one that was there
         raise
     on_tick = None
     on_event = console.event

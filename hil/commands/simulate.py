@@ -38,7 +38,9 @@ def run(args) -> int:
     windows = windows_from_args(args)
     rec = path = None
     if not args.no_record:
-        rec, path = open_run_recording(cfg, "simulate", "inproc (no protocol)", args.output)
+        rec, claim = open_run_recording(cfg, "simulate", "inproc (no protocol)", args.output,
+                                        args.force)
+        path = claim.path
     period_ns = round(cfg.sample_time_s * 1e9)
     period_us = period_ns // 1000
     on_tick = None

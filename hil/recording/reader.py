@@ -462,11 +462,21 @@ def recover(
     Raises ConfigError if the input is missing or not MCAP, or the output cannot be created.
     """
     fixed = Path(fixed_path)
-    if fixed.resolve() == Path(broken_path).resolve():
-        raise ConfigError(str(fixed), "the output must differ from the broken file")
-    scan = _Scan(broken_path)
     try:
-        out = open(fixed, "wb")  # noqa: SIM115 - closed in finally
+        same = fixed.exists() and os.path.samefile(fixed, broken_path)
+    except OSError:
+        same = False
+    if same or fixed.resolve() == Path(broken_path).resolve():
+        # The same file by any name (a hard link, a symbolic link): writing it would truncate
+        # the input it is being read from.
+        raise ConfigError(str(fixed), f"is the same file as {broken_path}; the output must be "
+                          "another file")
+    scan = _Scan(broken_path)
+    # Written beside the output and renamed over it once complete: a recover that fails
+    # (or is killed) leaves no partial output, and an existing one is replaced whole or not.
+    partial = fixed.with_name(f".{fixed.name}.partial-{os.getpid()}")
+    try:
+        out = open(partial, "xb")  # noqa: SIM115 - closed in finally
     except OSError as exc:
         scan.close()
         raise ConfigError(str(fixed), f"cannot create: {exc.strerror}") from None
@@ -549,7 +559,10 @@ def recover(
         )
         stats.metadata += 1
         writer.finish()
+        out.close()
+        os.replace(partial, fixed)
     finally:
         out.close()
         scan.close()
+        partial.unlink(missing_ok=True)  # gone already when it was renamed
     return stats

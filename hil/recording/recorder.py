@@ -27,6 +27,7 @@ import mmap
 import os
 import pickle
 import select
+import stat
 import struct
 import subprocess
 import sys
@@ -220,12 +221,21 @@ class Recorder:
             raise ValueError(f"ring_bytes must be at least {min_ring}, got {ring_bytes}")
 
         path = Path(path)
+        created = not os.path.lexists(path)
         try:
             out = open(path, "wb" if overwrite else "xb")  # noqa: SIM115 - handed to the writer
         except FileExistsError:
             raise ConfigError(str(path), "exists; choose another name or pass overwrite") from None
         except OSError as exc:
             raise ConfigError(str(path), f"cannot create the recording: {exc.strerror}") from None
+        if not stat.S_ISREG(os.fstat(out.fileno()).st_mode):  # /dev/null, a fifo...
+            out.close()
+            raise ConfigError(str(path), "not a regular file: a recording goes to a regular "
+                              "file only")
+
+        def discard() -> None:  # only a file this call created; never one that was there
+            if created:
+                path.unlink(missing_ok=True)
 
         open_ns = time.time_ns()
         setup = {
@@ -262,7 +272,7 @@ class Recorder:
         except BaseException:
             os.close(notify_w)
             os.close(ack_r)
-            path.unlink(missing_ok=True)
+            discard()
             raise
         finally:
             for fd in child_fds[:3]:
@@ -284,7 +294,7 @@ class Recorder:
             recorder._wait_ready(start_timeout_s)
         except BaseException:
             recorder._abort()
-            path.unlink(missing_ok=True)
+            discard()
             raise
         return recorder
 
