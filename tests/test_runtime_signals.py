@@ -37,10 +37,14 @@ LONG_RUN = sets("scenario.duration_s=30", *WATCHDOG_SLACK, *LOSS_SLACK)
 @pytest.mark.parametrize("sig, to_group, cause", [
     (signal.SIGINT, False, "interrupted ()"),
     (signal.SIGTERM, False, "interrupted (SIGTERM)"),
+    # The terminal closed or the SSH session lost; Ctrl-\ at the terminal. Both used to end
+    # the process at once: no 0 V, no DISARM, an unfinished recording.
+    (signal.SIGHUP, False, "interrupted (SIGHUP)"),
+    (signal.SIGQUIT, False, "interrupted (SIGQUIT)"),
     # A Ctrl-C at a terminal: SIGINT to the whole foreground process group. The emulator
     # child must not take it: the host still needs it to stop the run.
     (signal.SIGINT, True, "interrupted ()"),
-], ids=["SIGINT", "SIGTERM", "Ctrl-C-to-the-group"])
+], ids=["SIGINT", "SIGTERM", "SIGHUP", "SIGQUIT", "Ctrl-C-to-the-group"])
 def test_an_interrupted_real_time_dry_run_stops_safely(tmp_path, sig, to_group, cause):
     out = tmp_path / "interrupted.mcap"
     run = Child("dry-run", SIM1, "-o", str(out), *LONG_RUN)
@@ -132,3 +136,29 @@ def test_a_host_stalled_for_60_ms_is_missed_ticks_in_a_dry_run_unless_the_rig_li
         assert "consecutive samples lost (limit runtime.max_consecutive_lost_samples = 50)" \
             in report["failed"]
     assert "Traceback" not in err
+
+
+def test_a_run_started_under_nohup_survives_its_terminal(tmp_path):
+    """``nohup`` starts a program with SIGHUP ignored: the run keeps going when the terminal
+    goes away, and ends normally."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "nohup.mcap"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "hil", "dry-run", SIM1, "--fast", "-o", str(out),
+         *sets("scenario.duration_s=6")],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+        preexec_fn=lambda: signal.signal(signal.SIGHUP, signal.SIG_IGN))
+    try:
+        deadline = time.monotonic() + 20
+        while not (out.exists() and out.stat().st_size > 4096) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGHUP)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, err
+    assert open_recording(out).columns("/trms/sample")["tick"].size == 6000

@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import os
+import signal
 import sys
 from typing import TYPE_CHECKING
 
@@ -16,7 +19,7 @@ if TYPE_CHECKING:
 # its emulator child before it loads them, so the two start-ups overlap.
 
 __all__ = ["add_config_args", "add_report_args", "add_record_args", "load_from_args",
-           "windows_from_args", "print_report"]
+           "windows_from_args", "print_report", "stop_signals", "STOP_SIGNALS"]
 
 
 def add_config_args(p: argparse.ArgumentParser, optional: bool = False) -> None:
@@ -68,3 +71,42 @@ def print_report(rep: dict, as_json: bool) -> None:
         from hil.report import format_report
 
         print(format_report(rep))
+
+
+STOP_SIGNALS = (signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
+"""Signals that stop a run safely, as Ctrl-C does: SIGTERM (a service manager, ``kill``),
+SIGHUP (the terminal closed, the SSH session lost), SIGQUIT (Ctrl-\\). Without a handler each
+would end the process at once: no 0 V, no DISARM, an unfinished recording."""
+
+
+def _stop(signum, frame):
+    name = signal.Signals(signum).name
+    if signum == signal.SIGHUP:
+        # The terminal is gone: writes to it would fail (EIO) on the way out. The report
+        # and the "run failed" line are in the recording; a file or pipe stays as it is.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        for fd in (1, 2):
+            with contextlib.suppress(OSError):
+                if os.isatty(fd):
+                    os.dup2(devnull, fd)
+        os.close(devnull)
+    raise KeyboardInterrupt(name)
+
+
+@contextlib.contextmanager
+def stop_signals():
+    """While a device may be armed: SIGTERM, SIGHUP and SIGQUIT raise ``KeyboardInterrupt``
+    (named) in the main thread, so the run takes its safe stop; the handlers are restored
+    after. A signal that was ignored when the program started (``nohup`` ignores SIGHUP) stays
+    ignored: such a run survives its terminal."""
+    previous = {}
+    for sig in STOP_SIGNALS:
+        current = signal.getsignal(sig)
+        if current is signal.SIG_IGN:
+            continue
+        previous[sig] = signal.signal(sig, _stop)
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)

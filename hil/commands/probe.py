@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import json
 import secrets
-import signal
 import sys
 
-from hil.commands.common import add_config_args, load_from_args
+from hil.commands.common import add_config_args, load_from_args, stop_signals
 from hil.errors import RunError, UsageError
 
 __all__ = ["add_parser", "run"]
@@ -51,10 +50,6 @@ def _confirm(port: str, volts: float) -> None:
                    "of the rotors; the beam will move. [y/N] ")
     if answer.strip().lower() not in ("y", "yes"):
         raise UsageError("not armed: the answer was not yes")
-
-
-def _sigterm(signum, frame):
-    raise KeyboardInterrupt("SIGTERM")
 
 
 def _line(r: dict) -> str:
@@ -104,7 +99,8 @@ def run(args) -> int:
             print(f"hil probe: warning: {message}", file=sys.stderr)
 
     backend = open_backend(url, cfg)
-    previous = signal.signal(signal.SIGTERM, _sigterm)
+    stopping = stop_signals()
+    stopping.__enter__()
     probe = Probe(cfg, backend.transport, secrets.randbits(32) or 1, event)
     result: dict = {"backend": url}
     failure: BaseException | None = None
@@ -150,7 +146,7 @@ def run(args) -> int:
         failure = exc
         result["failed"] = str(exc)
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        stopping.__exit__(None, None, None)
         result["safe_stop"] = probe.close()
         backend.close()
     if args.json:

@@ -7,13 +7,12 @@ import math
 import os
 import queue
 import secrets
-import signal
 import sys
 import threading
 import time
 from collections.abc import Callable
 
-from hil.commands.common import print_report, windows_from_args
+from hil.commands.common import print_report, stop_signals, windows_from_args
 from hil.config import Config
 from hil.errors import UsageError
 from hil.runtime.backends import Backend
@@ -84,10 +83,6 @@ class _Console(threading.Thread):
     def close(self) -> None:
         self._finish.set()
         self.join()
-
-
-def _sigterm(signum, frame):
-    raise KeyboardInterrupt("SIGTERM")
 
 
 class _OpenInBackground:
@@ -171,7 +166,8 @@ def execute(cfg: Config, url: str, open_backend: Callable[[], Backend], args,
             rec.event(time.time_ns(), _LEVELS.get(level, 2), name, message)
             console.event(level, name, message)
 
-    previous = signal.signal(signal.SIGTERM, _sigterm)
+    stopping = stop_signals()
+    stopping.__enter__()
     console.start()
     try:
         runner = Runner(cfg, backend.transport, windows=windows, on_tick=on_tick,
@@ -180,7 +176,7 @@ def execute(cfg: Config, url: str, open_backend: Callable[[], Backend], args,
         console.runner = runner
         result = runner.run()
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        stopping.__exit__(None, None, None)
         try:
             backend.close(wait=False)  # the child exits while the recording is finalised
             console.close()
