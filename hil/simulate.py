@@ -53,7 +53,11 @@ def simulate(cfg: Config, on_tick: Callable | None = None) -> RunTrace:
                    mv_to_volts(mv[1]))
         tr.n = k + 1
         if on_tick is not None:
-            on_tick(k, pipe, counts, mv_eff, plant)
+            try:
+                on_tick(k, pipe, counts, mv_eff, plant)
+            except RunError as exc:  # the recording failed (a full disk): the trace so far
+                exc.trace = tr
+                raise
         if reason is None and not math.isfinite(sum(plant.x)):
             reason = "the plant state is no longer finite (diverged)"
         if reason is None and monitor is not None and not ideal:

@@ -26,6 +26,7 @@ from pathlib import Path
 
 import hil
 from hil.config import Config
+from hil.errors import RunError
 
 __all__ = ["TOPICS", "SAMPLE", "CONTROL", "FIELD_DOCS", "TickLogger", "run_metadata",
            "fields_markdown"]
@@ -152,6 +153,15 @@ class TickLogger:
         self.t0_ns, self.period_ns = t0_ns, period_ns
         self._sample = recorder.topic(SAMPLE)
         self._control = recorder.topic(CONTROL)
+        self._check_every = max(1, round(1e9 / period_ns))  # once a second of ticks
+        self._next_check = self._check_every
+
+    def check_storage(self) -> None:
+        """Raise ``RunError`` if the recording can no longer be written (a full disk): the
+        run stops safely with that reason, and the file is readable up to there."""
+        failure = self.rec.storage_failure()
+        if failure is not None:
+            raise RunError(storage_failure_text(failure, self.t0_ns, self.rec.path))
 
     def log(self, k: int, pipe, sample: tuple, t_device_us: int, seq: int, status: int,
             timing: tuple = NO_TIMING) -> None:
@@ -161,6 +171,9 @@ class TickLogger:
         ``timing`` is ``(t_host_us, compute_us, lateness_us, missed, stale, frames,
         bad_frames, samples_lost)``.
         """
+        if k >= self._next_check:  # one pipe read a second: a full disk ends the run
+            self._next_check = k + self._check_every
+            self.check_storage()
         t = self.t0_ns + k * self.period_ns
         log = self.rec.log
         si = pipe.si
@@ -189,6 +202,19 @@ class TickLogger:
                  missed, stale, *counters))
 
         return on_tick
+
+
+def storage_failure_text(failure: dict, t0_ns: int, path) -> str:
+    """``recording disk full at t = 12.345 s (...)``: what a run says when its recording
+    could not be written from that tick on."""
+    import errno
+
+    what = "recording disk full" if failure.get("errno") in (errno.ENOSPC, errno.EDQUOT) \
+        else f"recording failed ({failure.get('error')})"
+    lost = failure.get("lost_from_ns") or 0
+    when = f" at t = {(lost - t0_ns) / 1e9:.3f} s" if lost >= t0_ns > 0 else ""
+    return (f"{what}{when}: {failure.get('error')}; {path} holds every tick before that "
+            "(hil recover finalises it)")
 
 
 def _git_revision() -> str:

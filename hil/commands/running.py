@@ -14,10 +14,10 @@ from collections.abc import Callable
 
 from hil.commands.common import print_report, stop_signals, windows_from_args
 from hil.config import Config
-from hil.errors import UsageError
+from hil.errors import RunError, UsageError
 from hil.runtime.backends import Backend
 from hil.runtime.runner import Runner
-from hil.tick_topics import TickLogger, open_run_recording
+from hil.tick_topics import TickLogger, open_run_recording, storage_failure_text
 
 __all__ = ["execute"]
 
@@ -156,11 +156,11 @@ def execute(cfg: Config, url: str, open_backend: Callable[[], Backend], args,
             rec.close()
             claim.discard()  # only a file this run created; never one that was there
         raise
-    on_tick = None
+    on_tick = logger = None
     on_event = console.event
     if rec is not None:
-        on_tick = TickLogger(rec, time.time_ns(), round(cfg.sample_time_s * 1e9)).runner_hook(
-            time.perf_counter_ns())
+        logger = TickLogger(rec, time.time_ns(), round(cfg.sample_time_s * 1e9))
+        on_tick = logger.runner_hook(time.perf_counter_ns())
 
         def on_event(level, name, message):
             rec.event(time.time_ns(), _LEVELS.get(level, 2), name, message)
@@ -184,14 +184,22 @@ def execute(cfg: Config, url: str, open_backend: Callable[[], Backend], args,
                 rec.close()
         finally:
             backend.wait()
+    if rec is not None and result.failure is None and rec.storage_failure() is not None:
+        # The last chunk did not fit: the run is complete, its recording is not.
+        result.failure = RunError(storage_failure_text(rec.storage_failure(), logger.t0_ns,
+                                                       path))
+        result.phase = "fault"
     rep = result.report(cfg.name)
     rep["backend"] = backend.url
     rep["device"] = result.device
     if path is not None:
         rep["recording"] = str(path)
+        rep["recorded_ticks"] = (rec.written or {}).get("/trms/sample")
     print_report(rep, args.json)
     if path is not None:
-        print(f"hil {command}: recorded {result.ticks} ticks to {path}", file=sys.stderr)
+        held = rep["recorded_ticks"]
+        print(f"hil {command}: recorded {held if held is not None else 'an unknown number of'}"
+              f" ticks to {path}", file=sys.stderr)
     if result.failure is not None:
         print(f"hil {command}: run failed: {result.failure}", file=sys.stderr)
         return result.failure.exit_code

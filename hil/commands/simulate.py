@@ -16,7 +16,7 @@ from hil.commands.common import (
 from hil.errors import RunError
 from hil.report import make_report
 from hil.simulate import simulate
-from hil.tick_topics import TickLogger, open_run_recording
+from hil.tick_topics import TickLogger, open_run_recording, storage_failure_text
 
 _ARMED = 0x2  # drivers.codec.Status.ARMED: an in-process plant is armed from tick 0
 
@@ -62,6 +62,9 @@ def run(args) -> int:
     finally:
         if rec is not None:
             rec.close()
+    if rec is not None and failure is None and rec.storage_failure() is not None:
+        # The last chunk did not fit: the run is complete, its recording is not.
+        failure = RunError(storage_failure_text(rec.storage_failure(), logger.t0_ns, path))
     wall = time.perf_counter() - t0
     rep = make_report(trace, windows, cfg["plant.input_limit_v"], cfg.name)
     rep["wall_s"] = wall
@@ -72,7 +75,8 @@ def run(args) -> int:
         rep["failed"] = str(failure)
     print_report(rep, args.json)
     if path is not None:
-        print(f"hil simulate: recorded {trace.n} ticks to {path}", file=sys.stderr)
+        held = (rec.written or {}).get("/trms/sample", trace.n)
+        print(f"hil simulate: recorded {held} ticks to {path}", file=sys.stderr)
     if failure is not None:
         print(f"hil simulate: run failed: {failure}", file=sys.stderr)
         return 1

@@ -23,6 +23,7 @@ only when the ring is getting full, so a tick never waits for the writer.
 
 from __future__ import annotations
 
+import json
 import mmap
 import os
 import pickle
@@ -148,6 +149,11 @@ class Recorder:
         self._dropped_events = 0
         self._closed = False
         self._released = False
+        self._failure: dict | None = None
+        self._written: dict[str, int] | None = None
+        self._status = b""
+        if process.stdout is not None:
+            os.set_blocking(process.stdout.fileno(), False)
 
     # ------------------------------------------------------------------ opening
     @classmethod
@@ -265,9 +271,13 @@ class Recorder:
         ack_r, ack_w = os.pipe()
         child_fds = (ring_fd, notify_r, ack_w, out.fileno())
         try:
-            os.ftruncate(ring_fd, ring_bytes)
-            # MAP_POPULATE: the pages exist before the loop touches them, so no page faults there.
-            ring = mmap.mmap(ring_fd, ring_bytes, flags=mmap.MAP_SHARED | mmap.MAP_POPULATE)
+            try:
+                os.ftruncate(ring_fd, ring_bytes)
+                # MAP_POPULATE: the pages exist before the loop touches them (no page faults).
+                ring = mmap.mmap(ring_fd, ring_bytes, flags=mmap.MAP_SHARED | mmap.MAP_POPULATE)
+            except OSError as exc:
+                raise RunError(f"cannot set up the recording's shared ring of {ring_bytes} "
+                               f"bytes: {exc.strerror}") from None
             process = _start_writer(child_fds, setup)
         except BaseException:
             os.close(notify_w)
@@ -305,6 +315,10 @@ class Recorder:
             if ready and os.read(self._ack_fd, ACK.size):
                 return
             if self._process.poll() is not None:
+                failure = self.storage_failure()
+                if failure is not None:
+                    raise RunError(f"cannot write the recording {self.path}: "
+                                   f"{failure['error']}")
                 raise RunError(
                     f"recording writer exited with code {self._process.returncode} before opening "
                     f"{self.path} (its error is printed above)"
@@ -403,6 +417,46 @@ class Recorder:
         """Messages and events dropped so far because the ring was full."""
         return self._dropped_events + sum(t.dropped for t in self._topics.values())
 
+    def storage_failure(self) -> dict | None:
+        """Whether the writer could not write the file (a full disk, an I/O error), as it
+        reported: ``{"errno", "error", "lost_from_ns", "file_bytes"}``, or ``None``. One
+        non-blocking read of a pipe: cheap enough for a loop to call once a second. From the
+        failure on, the file stays cut at its last complete chunk (readable; ``hil recover``
+        finalises it) and what is logged is dropped, without blocking the loop."""
+        self._read_status()
+        return self._failure
+
+    @property
+    def written(self) -> dict[str, int] | None:
+        """Once closed: the messages per topic the file holds (complete chunks only), as the
+        writer counted them; ``None`` if it did not say (it was killed)."""
+        self._read_status()
+        return self._written
+
+    def _read_status(self) -> None:
+        """Read the writer's status lines (JSON on its stdout), without blocking."""
+        if self._process.stdout is None or self._process.stdout.closed:
+            return
+        try:
+            data = os.read(self._process.stdout.fileno(), 65536)
+        except (BlockingIOError, OSError, ValueError):
+            return
+        if not data:
+            return
+        self._status += data
+        *lines, self._status = self._status.split(b"\n")
+        for line in lines:
+            try:
+                msg = json.loads(line)
+            except ValueError:
+                continue
+            if not isinstance(msg, dict):
+                continue
+            if isinstance(msg.get("storage_failure"), dict) and self._failure is None:
+                self._failure = msg["storage_failure"]
+            if isinstance(msg.get("written"), dict):
+                self._written = msg["written"]
+
     # ------------------------------------------------------------------ hand-off
     def _send_batch(self) -> bool:
         """Tell the writer about the records logged since the last hand-off; False if it can't."""
@@ -485,6 +539,8 @@ class Recorder:
         code = self._process.returncode
         if code != 0:
             raise RunError(f"recording writer for {self.path} failed with exit code {code}")
+        # A file that could not be written is the caller's to report (storage_failure());
+        # the writer ended well, with the file cut at its last complete chunk.
 
     def _abort(self, timeout_s: float = 5.0) -> bool:
         """Close our ends (the writer then finalises what it has), wait for it, free the ring.
@@ -504,6 +560,8 @@ class Recorder:
         finished = True
         try:
             self._process.wait(timeout_s)
+            for _ in range(3):  # its last words, before the pipe goes
+                self._read_status()
         except subprocess.TimeoutExpired:
             finished = False
             self._process.kill()
@@ -560,6 +618,7 @@ def _start_writer(fds: tuple[int, int, int, int], setup: dict[str, Any]) -> subp
         process = subprocess.Popen(
             [sys.executable, "-m", "hil.recording.writer", *map(str, fds)],
             stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,  # one JSON line if the file cannot be written
             pass_fds=fds,
             env=env,
         )

@@ -38,7 +38,7 @@ import select
 import signal
 import sys
 import time
-from typing import Any, BinaryIO
+from typing import Any
 
 import numpy as np
 
@@ -119,6 +119,44 @@ def event_json(log_time_ns: int, payload: bytes | memoryview) -> bytes:
     ).encode()
 
 
+class _RawFile:
+    """The output file without a buffer: every write goes to the kernel whole (short writes
+    retried), so a failed write (a full disk) leaves nothing queued that a later flush could
+    write past a truncation. The MCAP side writes a few large records per chunk."""
+
+    def __init__(self, fd: int):
+        self.fd = fd
+        self.pos = os.lseek(fd, 0, os.SEEK_CUR)
+
+    def write(self, data) -> int:
+        view = memoryview(data).cast("B")
+        total = len(view)
+        while view:
+            n = os.write(self.fd, view)
+            self.pos += n
+            view = view[n:]
+        return total
+
+    def tell(self) -> int:
+        return self.pos
+
+    def flush(self) -> None:
+        pass
+
+    def fileno(self) -> int:
+        return self.fd
+
+    def truncate(self, size: int) -> None:
+        os.ftruncate(self.fd, size)
+        os.lseek(self.fd, size, os.SEEK_SET)
+        self.pos = size
+
+    def close(self) -> None:
+        if self.fd >= 0:
+            fd, self.fd = self.fd, -1
+            os.close(fd)
+
+
 class _FileWriter:
     """The MCAP side: channels, grouped pending messages, timed chunk flushes.
 
@@ -130,7 +168,7 @@ class _FileWriter:
     into MCAP Message records with a few numpy calls per topic (:meth:`_records`).
     """
 
-    def __init__(self, out: BinaryIO, setup: dict[str, Any]):
+    def __init__(self, out: _RawFile, setup: dict[str, Any]):
         self.out = out
         self.fsync = bool(setup["fsync"])
         self.chunk_period_s = float(setup["chunk_period_s"])
@@ -177,6 +215,13 @@ class _FileWriter:
         self.flush_due = float("inf")
         self.first_log_time = 0
         self.messages = 0
+        self.failure: dict[str, Any] | None = None
+        """Set when the file could not be written (a full disk): from then on batches are
+        acknowledged and dropped, and the file stays cut at the last complete chunk."""
+        self.good_pos = self.out.tell()
+        self.good_counts: dict[int, int] = {}
+        """Messages per channel id in the file up to ``good_pos`` (complete chunks only)."""
+        self.topic_names = [t for t, _ in setup["topics"]] + [EVENTS_TOPIC]
 
     def add_batch(self, batch: bytes) -> None:
         """Parse ring records and keep their messages; flush if they span a chunk period."""
@@ -319,27 +364,69 @@ class _FileWriter:
                 continue
             blocks.append(block)
             self.messages += len(block.log_times)
+        first_lost = self.first_log_time
         self.batches.clear()
         self.runs.clear()
         self.pending_bytes = 0
         self.flush_due = float("inf")
-        self.mcap.add_chunk(blocks)
-        self.sync()
+        if self.failure is not None:
+            return  # the disk failed: what arrives after is dropped (and counted)
+        try:
+            self.mcap.add_chunk(blocks)
+            self.sync()
+        except OSError as exc:
+            self.fail(exc, first_lost)
+            return
+        self.good_pos = self.out.tell()
+        self.good_counts = dict(self.mcap.channel_message_counts)
 
     def sync(self) -> None:
         self.out.flush()
         if self.fsync:
             os.fsync(self.out.fileno())
 
+    def fail(self, exc: OSError, first_lost_ns: int) -> None:
+        """The file cannot be written (ENOSPC, EIO, EFBIG): cut it back to the last complete
+        chunk, so it reads like a recording whose process was killed (every earlier tick is
+        there; ``hil recover`` finalises it), and tell the loop on stdout, once."""
+        if self.failure is not None:
+            return
+        self.failure = {"errno": exc.errno, "error": exc.strerror or str(exc),
+                        "lost_from_ns": int(first_lost_ns), "file_bytes": self.good_pos}
+        try:
+            self.out.truncate(self.good_pos)
+        except (OSError, ValueError):
+            pass
+        try:
+            sys.stdout.write(json.dumps({"storage_failure": self.failure}) + "\n")
+            sys.stdout.flush()
+        except OSError:
+            pass
+
     def finish(self, end: dict[str, str]) -> None:
         self.flush()
-        self.mcap.add_metadata(RECORDING_END_METADATA, {**end, "messages": str(self.messages)})
-        self.mcap.finish()
-        self.sync()
-        self.out.close()
+        if self.failure is None:
+            try:
+                self.mcap.add_metadata(RECORDING_END_METADATA,
+                                       {**end, "messages": str(self.messages)})
+                self.mcap.finish()
+                self.sync()
+            except OSError as exc:  # the summary did not fit: cut back to the data
+                self.fail(exc, 0)
+        try:
+            self.out.close()
+        except OSError as exc:
+            self.fail(exc, 0)
+        written = {self.topic_names[i]: self.good_counts.get(cid, 0)
+                   for i, cid in enumerate(self.channel_ids)}
+        try:  # what the file holds, for the loop's "recorded N ticks"
+            sys.stdout.write(json.dumps({"written": written}) + "\n")
+            sys.stdout.flush()
+        except OSError:
+            pass
 
 
-def run(ring_fd: int, notify_fd: int, ack_fd: int, out: BinaryIO, setup: dict[str, Any]) -> None:
+def run(ring_fd: int, notify_fd: int, ack_fd: int, out: _RawFile, setup: dict[str, Any]) -> None:
     """Serve one recording until the loop closes it or goes away, then finalise the file."""
     ring = mmap.mmap(ring_fd, 0, flags=mmap.MAP_SHARED)
     size = len(ring)
@@ -394,8 +481,17 @@ def main(argv: list[str]) -> int:
     os.nice(10)
     ring_fd, notify_fd, ack_fd, out_fd = (int(a) for a in argv)
     setup = pickle.load(sys.stdin.buffer)
-    with os.fdopen(out_fd, "wb") as out:
+    out = _RawFile(out_fd)
+    try:
         run(ring_fd, notify_fd, ack_fd, out, setup)
+    except OSError as exc:  # the file's start could not be written (a full disk at start)
+        sys.stdout.write(json.dumps({"storage_failure": {
+            "errno": exc.errno, "error": exc.strerror or str(exc), "lost_from_ns": 0,
+            "file_bytes": 0}}) + "\n")
+        sys.stdout.flush()
+        return 3
+    finally:
+        out.close()
     return 0
 
 

@@ -1,0 +1,84 @@
+"""A recording whose disk fills up (issue "nothing lost", item 6): the run keeps its loop and
+its safe stop, ends with exit 1 and "recording disk full at t = …", and leaves a file that is
+readable up to there. The disk is a 1 MiB tmpfs (mounting one needs root; where it cannot be
+mounted the tests say so and skip). A file-size limit (RLIMIT_FSIZE) cannot stand in for it:
+it also limits the recorder's shared memory, which is then the first thing to fail."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import re
+import subprocess
+import sys
+import warnings
+
+import pytest
+from runtime_support import ROOT, SIM1
+
+from hil.recording import TruncatedRecordingWarning, open_recording, recover
+
+
+@contextlib.contextmanager
+def _small_tmpfs(tmp_path):
+    mnt = tmp_path / "small"
+    mnt.mkdir()
+    done = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(mnt)],
+                          capture_output=True, text=True)
+    if done.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here ({done.stderr.strip()}); the file-size "
+                    "limit case covers the same path")
+    try:
+        yield mnt
+    finally:
+        subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
+
+
+def _hil(*args: str, timeout: float = 120):
+    return subprocess.run([sys.executable, "-m", "hil", *args], cwd=ROOT, capture_output=True,
+                          text=True, timeout=timeout)
+
+
+@pytest.mark.parametrize("command", [("simulate",), ("dry-run", "--fast")])
+def test_a_full_disk_ends_the_run_cleanly_and_the_file_reads_up_to_there(tmp_path, command):
+    with _small_tmpfs(tmp_path) as folder:
+        _full_disk_run(tmp_path, folder, command)
+
+
+def _full_disk_run(tmp_path, folder, command) -> None:
+    needle = "recording disk full at t = "
+    out = folder / "full.mcap"
+    done = _hil(*command, SIM1, "--set", "scenario.duration_s=30", "-o", str(out), "--json")
+    assert done.returncode == 1, done.stderr
+    assert "Traceback" not in done.stderr
+    assert f"run failed: {needle}" in done.stderr
+    assert "holds every tick before that (hil recover finalises it)" in done.stderr
+    t_fail = float(re.search(r"at t = ([0-9.]+) s", done.stderr).group(1))
+    assert 0 < t_fail < 30
+    rep = json.loads(done.stdout)
+    assert rep["ticks"] < 30_000  # it stopped, within a second of the failure
+    assert rep["ticks"] / 1000 - t_fail < 1.05
+    if command[0] == "dry-run":
+        assert rep["safe_stop"] == "commanded 0 V and DISARM; the device acknowledged"
+    held = int(re.search(r"recorded (\d+) ticks to", done.stderr).group(1))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", TruncatedRecordingWarning)
+        rec = open_recording(out)
+    assert rec.truncated and caught
+    ticks = rec.columns("/trms/sample")["tick"]
+    assert len(ticks) == held > 0 and ticks[-1] / 1000 < t_fail + 1e-9
+    assert list(ticks) == list(range(held))  # every tick before the failure, none lost
+    fixed = tmp_path / "fixed.mcap"
+    stats = recover(out, fixed)
+    assert stats.per_topic["/trms/sample"] == held
+    assert not open_recording(fixed).truncated
+
+
+def test_a_disk_full_before_the_recording_starts_is_one_line(tmp_path):
+    with _small_tmpfs(tmp_path) as folder:
+        (folder / "filler").write_bytes(b"\0" * ((1 << 20) - 4096))
+        done = _hil("simulate", SIM1, "-o", str(folder / "x.mcap"))
+    assert done.returncode == 1, done.stderr
+    assert "cannot write the recording" in done.stderr
+    assert "No space left on device" in done.stderr
+    assert "Traceback" not in done.stderr
