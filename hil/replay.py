@@ -19,37 +19,96 @@ import numpy as np
 from hil.config import Config, load_config
 from hil.errors import ConfigError
 from hil.pipeline import ControlPipeline
-from hil.recording import TruncatedRecordingWarning, open_recording
+from hil.recording import DamagedRecordingWarning, TruncatedRecordingWarning, open_recording
 from hil.report import RunTrace
 from hil.safety import SafetyLimits
-from hil.tick_topics import CONTROL, SAMPLE
+from hil.tick_topics import CONTROL, SAMPLE, TOPICS
 
 __all__ = ["load_recording", "replay", "trace_from_recording", "ReplayResult"]
 
 
 def load_recording(path: str, overrides=()) -> tuple[object, Config, list[str]]:
-    """Open a recording and rebuild its config; returns ``(recording, config, warnings)``."""
+    """Open a recording and rebuild its config; returns ``(recording, config, notes)``.
+
+    ``notes`` are warnings to show: a truncated file, damaged parts skipped, ticks missing
+    from the file. Raises ``ConfigError`` (exit 2, one line) for anything that makes the file
+    unusable: not MCAP, no or damaged config, the per-tick topics missing or damaged.
+    """
     notes: list[str] = []
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", TruncatedRecordingWarning)
+        warnings.simplefilter("always", DamagedRecordingWarning)
         rec = open_recording(path)
-    notes += [str(w.message) for w in caught if issubclass(w.category,
-                                                             TruncatedRecordingWarning)]
+    notes += [str(w.message) for w in caught if issubclass(
+        w.category, TruncatedRecordingWarning | DamagedRecordingWarning)]
     meta = rec.metadata.get("config", {})
     if "resolved_json" not in meta:
+        if rec.truncated:
+            raise ConfigError(str(path), f"cut at byte {rec.truncated_at}, before its config "
+                              "was written: nothing to read")
         raise ConfigError(str(path), "the recording holds no config (metadata 'config' with "
                           "'resolved_json'): not a trms-hil recording")
+    try:
+        data = json.loads(meta["resolved_json"])
+    except ValueError:
+        raise ConfigError(str(path), "the recorded config (metadata config.resolved_json) is "
+                          "damaged: not JSON") from None
+    if not isinstance(data, dict):
+        raise ConfigError(str(path), "the recorded config (metadata config.resolved_json) is "
+                          f"damaged: a {type(data).__name__}, not a mapping")
     for topic in (SAMPLE, CONTROL):
-        if topic not in rec.topics:
+        info = rec.topics.get(topic)
+        if info is None:
             raise ConfigError(str(path), f"the recording has no {topic} topic")
-    cfg = load_config(data=json.loads(meta["resolved_json"]), overrides=overrides)
+        have = {name for name, _ in info.fields or ()}
+        lacking = [name for name, _ in TOPICS[topic] if name not in have]
+        if lacking:
+            raise ConfigError(str(path), f"the {topic} topic's schema lacks "
+                              f"{', '.join(lacking[:4])}{'…' if len(lacking) > 4 else ''} "
+                              "(damaged, or not written by trms-hil)")
+    cfg = load_config(data=data, overrides=overrides)
+    gaps = missing_ticks(rec)
+    if gaps:
+        shown = ", ".join(f"{a}..{b}" if a != b else f"{a}" for a, b in gaps[:5])
+        notes.append(f"{path}: {sum(b - a + 1 for a, b in gaps)} ticks the run had are "
+                     f"missing from the file (ticks {shown}{'…' if len(gaps) > 5 else ''}): "
+                     "a damaged part")
     return rec, cfg, notes
+
+
+def missing_ticks(rec) -> list[tuple[int, int]]:
+    """Ticks the run had that the file lacks, as ``(first, last)`` ranges.
+
+    A run may skip ticks (a free-running device, a late host): each sample records the
+    running total of ticks it missed, so a jump of the tick number by more than the missed
+    count grew is data lost from the file (a damaged chunk), not from the run.
+    """
+    s = rec.columns(SAMPLE)
+    tick, missed = s["tick"].astype(np.int64), s["missed_ticks"].astype(np.int64)
+    if len(tick) < 2:
+        return []
+    jump = np.diff(tick) - 1 - np.diff(missed)
+    out = []
+    for i in np.nonzero(jump > 0)[0]:
+        out.append((int(tick[i] + 1), int(tick[i + 1] - 1)))
+    return out
+
+
+def paired_columns(rec) -> tuple[dict, dict]:
+    """The sample and control columns of the ticks that have both, in tick order: the two
+    topics of a tick share its log time; a damaged part may have lost one of them."""
+    s, c = rec.columns(SAMPLE), rec.columns(CONTROL)
+    ts, tc = s["log_time_ns"], c["log_time_ns"]
+    if len(ts) == len(tc) and np.array_equal(ts, tc):
+        return s, c
+    common, i, j = np.intersect1d(ts, tc, assume_unique=False, return_indices=True)
+    return ({k: v[i] for k, v in s.items()}, {k: v[j] for k, v in c.items()})
 
 
 def trace_from_recording(rec, cfg: Config) -> RunTrace:
     """The per-tick arrays of a recorded run (for ``hil report``)."""
-    s, c = rec.columns(SAMPLE), rec.columns(CONTROL)
-    n = min(len(s["tick"]), len(c["ref_yaw_rad"]))
+    s, c = paired_columns(rec)
+    n = len(s["tick"])
     tr = RunTrace.allocate(n, cfg["scenario.rate_hz"])
     tr.rows[:, 0] = s["tick"][:n] / cfg["scenario.rate_hz"]
     tr.ref[:, 0], tr.ref[:, 1] = c["ref_yaw_rad"][:n], c["ref_pitch_rad"][:n]
@@ -83,6 +142,16 @@ class ReplayResult:
     first_difference: dict | None
     max_abs_diff_mv: tuple[int, int]
     commands_mv: np.ndarray  # (n, 2) the replayed commands
+    compared: int = 0
+    """Ticks whose commands were compared: up to the first tick missing from the file (after
+    a gap in the data the controller's state cannot be the recorded run's)."""
+    gap: tuple[int, int] | None = None
+    """The first ticks the run had and the file lacks, ``(first, last)``."""
+
+    @property
+    def identical(self) -> bool:
+        """Every tick compared, none differed, and there was at least one."""
+        return self.first_difference is None and self.gap is None and self.compared > 0
 
 
 def replay(rec, cfg: Config, on_tick=None) -> ReplayResult:
@@ -93,8 +162,12 @@ def replay(rec, cfg: Config, on_tick=None) -> ReplayResult:
     if cfg["sensors.ideal"]:
         raise ConfigError("sensors.ideal", "this run used the true plant state, which a "
                           "recording does not hold; replay needs sensors.ideal: false")
-    s, c = rec.columns(SAMPLE), rec.columns(CONTROL)
-    n = min(len(s["tick"]), len(c["cmd_tail_mv"]))
+    s, c = paired_columns(rec)
+    n = len(s["tick"])
+    gaps = missing_ticks(rec)
+    gap = gaps[0] if gaps else None
+    stop_at = gap[0] if gap is not None else None
+    compared = 0
     cols = [s[k][:n].tolist() for k in ("tick", "enc_yaw", "enc_pitch", "tacho_tail",
                                           "tacho_main", "u_tail_in_effect_mv",
                                           "u_main_in_effect_mv")]
@@ -109,7 +182,10 @@ def replay(rec, cfg: Config, on_tick=None) -> ReplayResult:
         guard(pipe)
         mv = pipe.mv
         out[i] = mv
-        if first is None:
+        if stop_at is not None and k > stop_at:
+            stop_at = -1  # past the gap: nothing more is compared
+        if first is None and stop_at != -1:
+            compared += 1
             req = pipe.ctl_state.u_requested
             if mv[0] != rec_t[i] or mv[1] != rec_m[i] or req[0] != rec_ut[i] \
                     or req[1] != rec_um[i]:
@@ -120,5 +196,6 @@ def replay(rec, cfg: Config, on_tick=None) -> ReplayResult:
         if on_tick is not None:
             on_tick(i, k, pipe, (ey, ep, tt, tm, ut, um))
     recorded = np.column_stack([rec_t, rec_m]) if n else np.zeros((0, 2))
-    diff = np.abs(out - recorded).max(axis=0) if n else np.zeros(2)
-    return ReplayResult(n, first, (int(diff[0]), int(diff[1])), out)
+    upto = compared if first is None else n
+    diff = np.abs(out[:upto] - recorded[:upto]).max(axis=0) if upto else np.zeros(2)
+    return ReplayResult(n, first, (int(diff[0]), int(diff[1])), out, compared, gap)

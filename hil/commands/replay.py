@@ -78,7 +78,8 @@ def run(args) -> int:
     out = {"recording": args.recording, "ticks": res.ticks, "open_loop": bool(args.overrides),
            "overrides": list(args.overrides), "wall_s": wall,
            "realtime_factor": sim_s / wall if wall > 0 else None,
-           "identical": res.first_difference is None,
+           "identical": res.identical, "compared_ticks": res.compared,
+           "missing_ticks": list(res.gap) if res.gap else None,
            "first_difference": res.first_difference,
            "max_abs_diff_mv": {"tail": res.max_abs_diff_mv[0], "main": res.max_abs_diff_mv[1]},
            "truncated": bool(notes)}
@@ -89,8 +90,13 @@ def run(args) -> int:
     else:
         print(f"replayed {res.ticks} ticks of {args.recording} in {wall:.2f} s "
               f"({out['realtime_factor']:.0f}x real time)")
-        if res.first_difference is None:
+        if res.identical:
             print("  commands identical to the recording, bit for bit")
+        elif res.first_difference is None and res.gap is not None:
+            print(f"  identical up to tick {res.gap[0] - 1}; ticks {res.gap[0]}..{res.gap[1]} "
+                  "are missing from the file (a damaged part): the rest cannot be verified")
+        elif res.first_difference is None:
+            print("  nothing compared: the recording holds no tick with a command")
         else:
             d = res.first_difference
             print(f"  first difference at tick {d['tick']}: recorded {d['recorded_mv']} mV, "
@@ -101,4 +107,11 @@ def run(args) -> int:
     if args.verify and res.first_difference is not None:
         raise RunError(f"--verify: the replayed commands differ from the recording from tick "
                        f"{res.first_difference['tick']} on")
+    if args.verify and res.compared == 0:
+        raise RunError("--verify: nothing to compare: the recording holds no tick with both a "
+                       "sample and a command")
+    if args.verify and res.gap is not None:
+        raise RunError(f"--verify: identical for the {res.compared} ticks before tick "
+                       f"{res.gap[0]}; the file lacks ticks {res.gap[0]}..{res.gap[1]} (a "
+                       "damaged part), so the rest cannot be verified")
     return 0

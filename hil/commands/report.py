@@ -6,7 +6,12 @@ import sys
 
 from hil.commands.common import add_report_args, print_report, windows_from_args
 from hil.errors import UsageError
-from hil.replay import load_recording, timing_from_recording, trace_from_recording
+from hil.replay import (
+    load_recording,
+    missing_ticks,
+    timing_from_recording,
+    trace_from_recording,
+)
 from hil.report import make_report
 
 
@@ -48,9 +53,15 @@ def run(args) -> int:
         rep["timing"] = timing
     rep["recording"] = args.recording
     rep["command"] = rec.metadata.get("run", {}).get("command", "")
-    rep["truncated"] = bool(notes)
+    rep["truncated"] = bool(rec.truncated)
+    known = len(rec.problems)
     rep["events"] = [{"level": e.level, "name": e.name, "message": e.message}
                      for e in rec.events if e.level >= 3]
+    for problem in rec.problems[known:]:  # found while reading the events
+        print(f"hil report: warning: {args.recording}: {problem}", file=sys.stderr)
+    rep["damaged"] = list(rec.problems)
+    gaps = missing_ticks(rec)
+    rep["missing_ticks"] = sum(b - a + 1 for a, b in gaps)
     if args.plot:
         from hil.outputs import claim_output
         from hil.plots import plot_run, require_matplotlib

@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from hil.recording.reader import (
+        DamagedRecordingWarning,
         Event,
         Recording,
         RecoverStats,
@@ -39,6 +40,7 @@ _MODULE_OF = {
             "RecoverStats",
             "TopicInfo",
             "TruncatedRecordingWarning",
+            "DamagedRecordingWarning",
             "open_recording",
             "recover",
         ],
@@ -74,6 +76,7 @@ __all__ = [
     "TopicInfo",
     "TopicSpec",
     "TruncatedRecordingWarning",
+    "DamagedRecordingWarning",
     "open_recording",
     "recover",
     "topics_markdown_table",

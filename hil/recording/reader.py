@@ -28,6 +28,7 @@ import lz4.frame
 import numpy as np
 import zstandard
 from mcap.data_stream import ReadDataStream
+from mcap.exceptions import EndOfFile
 from mcap.opcode import Opcode
 from mcap.records import Attachment as McapAttachment
 from mcap.records import Channel, Header, Metadata, Schema
@@ -43,6 +44,7 @@ __all__ = [
     "RecoverStats",
     "TopicInfo",
     "TruncatedRecordingWarning",
+    "DamagedRecordingWarning",
     "open_recording",
     "recover",
 ]
@@ -54,6 +56,11 @@ _MESSAGE_HEAD = _MESSAGE.size
 _CHUNK_HEAD = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression length
 # Prefix of each message kept per channel: log time and publish time, then the data.
 _TIMES = 16
+
+
+class DamagedRecordingWarning(UserWarning):
+    """A recording had damaged parts (a chunk that fails its CRC, a record that does not
+    decode): they were skipped, and the warning lists them; the rest was read."""
 
 
 class TruncatedRecordingWarning(UserWarning):
@@ -211,8 +218,16 @@ class _Scan:
             view.release()
 
     def _decompress(self, body: memoryview, offset: int) -> memoryview | None:
-        start_time, end_time, size, crc, n = _CHUNK_HEAD.unpack_from(body)
-        compression = bytes(body[_CHUNK_HEAD.size : _CHUNK_HEAD.size + n]).decode()
+        try:
+            start_time, end_time, size, crc, n = _CHUNK_HEAD.unpack_from(body)
+            compression = bytes(body[_CHUNK_HEAD.size : _CHUNK_HEAD.size + n]).decode()
+        except (struct.error, UnicodeDecodeError):
+            self.problems.append(f"chunk at byte {offset}: damaged header, skipped")
+            return None
+        if size > 1 << 31:
+            self.problems.append(f"chunk at byte {offset}: damaged (claims {size} bytes), "
+                                 "skipped")
+            return None
         records = body[_CHUNK_HEAD.size + n + 8 :]
         try:
             if compression == "zstd":
@@ -224,7 +239,7 @@ class _Scan:
             else:
                 self.problems.append(f"chunk at byte {offset}: unknown compression {compression!r}")
                 return None
-        except (zstandard.ZstdError, RuntimeError) as exc:
+        except (zstandard.ZstdError, RuntimeError, ValueError, MemoryError) as exc:
             self.problems.append(f"chunk at byte {offset}: cannot decompress ({exc})")
             return None
         if len(raw) != size or (crc and zlib.crc32(raw) != crc):
@@ -248,8 +263,20 @@ class _Scan:
             self.problems.append(f"chunk at byte {offset}: records overrun the chunk, rest skipped")
 
 
-def _read(record_type: Any, body: memoryview) -> Any:
-    return record_type.read(ReadDataStream(BytesIO(body)))
+_DAMAGE = (UnicodeDecodeError, EndOfFile, struct.error, ValueError, IndexError, OverflowError)
+"""What a damaged record raises while it is decoded (mcap's records and ``struct``)."""
+
+
+def _read(record_type: Any, body: memoryview, problems: list[str] | None = None) -> Any:
+    """A record decoded, or ``None`` (noted in ``problems``) when its bytes are damaged."""
+    try:
+        return record_type.read(ReadDataStream(BytesIO(body)))
+    except _DAMAGE as exc:
+        if problems is None:
+            raise
+        problems.append(f"a damaged {record_type.__name__} record skipped "
+                        f"({type(exc).__name__})")
+        return None
 
 
 class Recording:
@@ -284,6 +311,9 @@ class Recording:
         channel_parts: dict[int, list[memoryview]] = {}
         for opcode, body in scan.records():
             if opcode == Opcode.MESSAGE:
+                if len(body) < 6 + _TIMES:
+                    self.problems.append("a damaged Message record skipped (too short)")
+                    continue
                 channel_id = body[0] | body[1] << 8
                 parts = channel_parts.get(channel_id)
                 if parts is None:
@@ -291,26 +321,33 @@ class Recording:
                     channel_parts[channel_id] = parts = []
                 parts.append(body[6:])
             elif opcode == Opcode.SCHEMA:
-                schema = _read(Schema, body)
-                schemas.setdefault(schema.id, schema)
+                schema = _read(Schema, body, self.problems)
+                if schema is not None:
+                    schemas.setdefault(schema.id, schema)
             elif opcode == Opcode.CHANNEL:
-                channel = _read(Channel, body)
+                channel = _read(Channel, body, self.problems)
+                if channel is None:
+                    continue
                 if channel.id not in channel_parts:
                     channel_parts[channel.id] = parts = []
                     self._add_topic(channel, schemas.get(channel.schema_id), parts)
             elif opcode == Opcode.METADATA:
-                meta = _read(Metadata, body)
-                self.metadata[meta.name] = dict(meta.metadata)
+                meta = _read(Metadata, body, self.problems)
+                if meta is not None:
+                    self.metadata[meta.name] = dict(meta.metadata)
             elif opcode == Opcode.ATTACHMENT:
-                att = _read(McapAttachment, body)
+                att = _read(McapAttachment, body, self.problems)
+                if att is None:
+                    continue
                 self.attachments.append(
                     Attachment(
                         att.name, att.media_type, bytes(att.data), att.log_time, att.create_time
                     )
                 )
             elif opcode == Opcode.HEADER:
-                header = _read(Header, body)
-                self.profile, self.library = header.profile, header.library
+                header = _read(Header, body, self.problems)
+                if header is not None:
+                    self.profile, self.library = header.profile, header.library
         self.truncated_at = scan.truncated_at
         self.problems.extend(scan.problems)
         for topic, parts in self._parts.items():
@@ -391,7 +428,14 @@ class Recording:
                 yield dict(zip(names, row, strict=True))
         elif info.message_encoding == "json":
             for part in self._parts[topic]:
-                message = json.loads(bytes(part[_TIMES:]))
+                try:
+                    message = json.loads(bytes(part[_TIMES:]))
+                except ValueError:  # UnicodeDecodeError is one
+                    self.problems.append(f"{topic}: a damaged JSON message skipped")
+                    continue
+                if not isinstance(message, dict):
+                    self.problems.append(f"{topic}: a message that is not an object skipped")
+                    continue
                 message[RESERVED_FIELD] = int.from_bytes(part[:8], "little")
                 yield message
         else:
@@ -402,17 +446,15 @@ class Recording:
         """The ``/events`` messages (empty if the topic is absent)."""
         if EVENTS_TOPIC not in self.topics:
             return []
-        return [
-            Event(
-                m[RESERVED_FIELD],
-                int(m.get("level", 0)),
-                str(m.get("name", "")),
-                str(m.get("message", "")),
-                str(m.get("file", "")),
-                int(m.get("line", 0)),
-            )
-            for m in self.messages(EVENTS_TOPIC)
-        ]
+        out = []
+        for m in self.messages(EVENTS_TOPIC):
+            try:
+                out.append(Event(m[RESERVED_FIELD], int(m.get("level", 0)),
+                                 str(m.get("name", "")), str(m.get("message", "")),
+                                 str(m.get("file", "")), int(m.get("line", 0))))
+            except (TypeError, ValueError):
+                self.problems.append(f"{EVENTS_TOPIC}: an event with damaged fields skipped")
+        return out
 
     def __enter__(self) -> Recording:
         return self
@@ -447,6 +489,11 @@ def open_recording(path: str | os.PathLike[str]) -> Recording:
             TruncatedRecordingWarning,
             stacklevel=2,
         )
+    if recording.problems:
+        shown = "; ".join(recording.problems[:5])
+        more = f" (and {len(recording.problems) - 5} more)" if len(recording.problems) > 5 else ""
+        warnings.warn(f"{scan.path}: damaged parts skipped: {shown}{more}",
+                      DamagedRecordingWarning, stacklevel=2)
     return recording
 
 
@@ -490,14 +537,18 @@ def recover(
         unknown: set[int] = set()
         for opcode, body in scan.records():
             if opcode == Opcode.HEADER:
-                header = _read(Header, body)
-                writer.start(header.profile, header.library)
-                started = True
+                header = _read(Header, body, stats.problems)
+                if header is not None and not started:
+                    writer.start(header.profile, header.library)
+                    started = True
                 continue
             if not started:
                 writer.start("", "")
                 started = True
             if opcode == Opcode.MESSAGE:
+                if len(body) < _MESSAGE_HEAD:
+                    stats.problems.append("a damaged Message record skipped (too short)")
+                    continue
                 channel_id, sequence, log_time, publish_time = _MESSAGE.unpack_from(body)
                 target = channels.get(channel_id)
                 if target is None:
@@ -509,11 +560,12 @@ def recover(
                 stats.messages += 1
                 stats.per_topic[target[1]] += 1
             elif opcode == Opcode.SCHEMA:
-                schema = _read(Schema, body)
-                schemas.setdefault(schema.id, schema)
+                schema = _read(Schema, body, stats.problems)
+                if schema is not None:
+                    schemas.setdefault(schema.id, schema)
             elif opcode == Opcode.CHANNEL:
-                channel = _read(Channel, body)
-                if channel.id in channels:
+                channel = _read(Channel, body, stats.problems)
+                if channel is None or channel.id in channels:
                     continue
                 schema_id = 0
                 if channel.schema_id:
@@ -534,11 +586,15 @@ def recover(
                 stats.per_topic.setdefault(channel.topic, 0)
                 stats.channels += 1
             elif opcode == Opcode.METADATA:
-                meta = _read(Metadata, body)
+                meta = _read(Metadata, body, stats.problems)
+                if meta is None:
+                    continue
                 writer.add_metadata(meta.name, dict(meta.metadata))
                 stats.metadata += 1
             elif opcode == Opcode.ATTACHMENT:
-                att = _read(McapAttachment, body)
+                att = _read(McapAttachment, body, stats.problems)
+                if att is None:
+                    continue
                 writer.add_attachment(
                     att.create_time, att.log_time, att.name, att.media_type, bytes(att.data)
                 )
