@@ -11,6 +11,7 @@ stuck or out of range. ``docs/protocol.md`` (§ "Fake device") lists what each o
 from __future__ import annotations
 
 import bisect
+import math
 import random
 from collections import Counter
 from dataclasses import dataclass, fields, replace
@@ -148,6 +149,8 @@ def parse_faults(items: list[str], base: Faults | None = None) -> Faults:
         except ValueError:
             what = {"float": "a number", "int": "an integer"}[kind]
             raise ValueError(f"--fault {item!r}: {text.strip()!r} is not {what}") from None
+        if kind == "float" and not math.isfinite(changes[name]):
+            raise ValueError(f"--fault {item!r}: expected a finite number, got {text.strip()}")
     return replace(base or Faults(), **changes)  # type: ignore[arg-type]
 
 

@@ -16,6 +16,9 @@ from __future__ import annotations
 
 import copy
 import math
+import os
+import reprlib
+import stat
 from collections.abc import Iterable
 from dataclasses import dataclass
 from importlib import resources
@@ -58,18 +61,24 @@ class Number(Field):
         if value is None:
             raise ValueError(f"missing: expected {'an integer' if self.integer else 'a number'}"
                              " (set it in the preset or the scenario)")
+        if isinstance(value, str):  # YAML 1.1 reads 1e12 (no dot) as a string
+            try:
+                value = float(value.strip().replace("_", ""))
+            except ValueError:
+                raise ValueError(f"expected {'an integer' if self.integer else 'a number'}, "
+                                 f"got {_short(value)}") from None
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ValueError(f"expected {'an integer' if self.integer else 'a number'}, "
-                             f"got {value!r}")
+                             f"got {_short(value)}")
         if self.integer and not float(value).is_integer():
-            raise ValueError(f"expected an integer, got {value!r}")
+            raise ValueError(f"expected an integer, got {_short(value)}")
         if not math.isfinite(value):
-            raise ValueError(f"expected a finite number, got {value!r}")
+            raise ValueError(f"expected a finite number, got {_short(value)}")
         if self.lo is not None and (value <= self.lo if self.lo_open else value < self.lo):
             raise ValueError(f"expected a number {'>' if self.lo_open else '>='} {self.lo}, "
-                             f"got {value!r}")
+                             f"got {_short(value)}")
         if self.hi is not None and value > self.hi:
-            raise ValueError(f"expected a number <= {self.hi}, got {value!r}")
+            raise ValueError(f"expected a number <= {self.hi}, got {_short(value)}")
         return int(value) if self.integer else float(value)
 
     def kind(self):
@@ -84,7 +93,7 @@ class Number(Field):
 class Bool(Field):
     def check(self, value):
         if not isinstance(value, bool):
-            raise ValueError(f"expected true or false, got {value!r}")
+            raise ValueError(f"expected true or false, got {_short(value)}")
         return value
 
 
@@ -93,7 +102,7 @@ class Sign(Field):
 
     def check(self, value):
         if isinstance(value, bool) or value not in (1, -1):
-            raise ValueError(f"expected 1 or -1, got {value!r}")
+            raise ValueError(f"expected 1 or -1, got {_short(value)}")
         return int(value)
 
     def kind(self):
@@ -107,7 +116,8 @@ class Choice(Field):
 
     def check(self, value):
         if value not in self.options:
-            raise ValueError(f"expected one of {', '.join(map(str, self.options))}; got {value!r}")
+            raise ValueError(f"expected one of {', '.join(map(str, self.options))}; "
+                             f"got {_short(value)}")
         return value
 
     def kind(self):
@@ -115,9 +125,19 @@ class Choice(Field):
 
 
 class Text(Field):
+    def __init__(self, default, doc, *, max_len: int = 4096, name: bool = False):
+        super().__init__(default, doc)
+        self.max_len, self.name = max_len, name
+
     def check(self, value):
         if not isinstance(value, str):
-            raise ValueError(f"expected a string, got {value!r}")
+            raise ValueError(f"expected a string, got {_short(value)}")
+        if len(value) > self.max_len:
+            raise ValueError(f"expected at most {self.max_len} characters, got "
+                             f"{len(value)}: {_short(value, 40)}")
+        if "\0" in value or (self.name and not value.isprintable()):
+            raise ValueError(f"expected printable text without control characters, got "
+                             f"{_short(value, 40)}")
         return value
 
 
@@ -132,15 +152,15 @@ class Vector(Field):
         if isinstance(value, int | float) and not isinstance(value, bool):
             value = [value] * self.n
         if not isinstance(value, list | tuple) or len(value) != self.n:
-            raise ValueError(f"expected a list of {self.n} numbers, got {value!r}")
+            raise ValueError(f"expected a list of {self.n} numbers, got {_short(value)}")
         out = []
         for v in value:
             if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-                raise ValueError(f"expected a list of {self.n} numbers, got {value!r}")
+                raise ValueError(f"expected a list of {self.n} numbers, got {_short(value)}")
             if self.positive and not v > 0:
-                raise ValueError(f"expected {self.n} positive numbers, got {value!r}")
+                raise ValueError(f"expected {self.n} positive numbers, got {_short(value)}")
             if self.lo is not None and v < self.lo:
-                raise ValueError(f"expected {self.n} numbers >= {self.lo}, got {value!r}")
+                raise ValueError(f"expected {self.n} numbers >= {self.lo}, got {_short(value)}")
             out.append(float(v))
         return out
 
@@ -154,12 +174,12 @@ class Points(Field):
     def check(self, value):
         if not isinstance(value, list) or not value:
             raise ValueError("expected a non-empty list of [t_s, yaw_deg, pitch_deg], "
-                             f"got {value!r}")
+                             f"got {_short(value)}")
         out, last = [], -math.inf
         for p in value:
             if (not isinstance(p, list | tuple) or len(p) != 3
                     or any(isinstance(v, bool) or not isinstance(v, int | float) for v in p)):
-                raise ValueError(f"expected [t_s, yaw_deg, pitch_deg] entries, got {p!r}")
+                raise ValueError(f"expected [t_s, yaw_deg, pitch_deg] entries, got {_short(p)}")
             if p[0] <= last:
                 raise ValueError(f"times must increase, got {p[0]} after {last}")
             last = p[0]
@@ -174,7 +194,7 @@ class Coeffs(Field):
     def check(self, value):
         if not isinstance(value, list) or any(
                 isinstance(v, bool) or not isinstance(v, int | float) for v in value):
-            raise ValueError(f"expected a list of numbers, got {value!r}")
+            raise ValueError(f"expected a list of numbers, got {_short(value)}")
         return [float(v) for v in value]
 
     def kind(self):
@@ -247,9 +267,12 @@ SCHEMA: dict = {
         "main": _rotor("main"),
     },
     "scenario": {
-        "name": Text("", "a short name for reports and recordings"),
+        "name": Text("", "a short name for reports and recordings (in recording file names)",
+                     max_len=100, name=True),
         "description": Text("", "what the scenario reproduces"),
-        "duration_s": Number(60.0, "length of the run (s)", lo=0, lo_open=True),
+        "duration_s": Number(60.0, "length of the run (s); a week at most. A run that records "
+                             "checks first that its recording fits the free space (about "
+                             "0.8 GB an hour at 1 kHz)", lo=0, lo_open=True, hi=604800),
         "rate_hz": Number(1000.0, "control rate (Hz)", lo=1, hi=20000),
         "seed": Number(0, "seed of every random draw (tacho noise)", lo=0, integer=True),
         "initial": {
@@ -535,6 +558,27 @@ def _fill(sub: dict, schema: dict) -> dict:
     return filled
 
 
+class _NoAliasLoader(yaml.SafeLoader):
+    """The safe loader without anchors and aliases: a config has no use for them, and a few
+    hundred bytes of nested aliases ("billion laughs") expand to gigabytes."""
+
+    def compose_node(self, parent, index):
+        if self.check_event(yaml.AliasEvent):
+            event = self.peek_event()
+            raise yaml.composer.ComposerError(
+                None, None, f"YAML aliases (*{event.anchor}) are not accepted in a config",
+                event.start_mark)
+        return super().compose_node(parent, index)
+
+
+def _load_yaml(text: str):
+    return yaml.load(text, Loader=_NoAliasLoader)  # noqa: S506 - a SafeLoader subclass
+
+
+MAX_CONFIG_BYTES = 1 << 20
+"""Largest config or preset file read (a scenario is a few hundred bytes)."""
+
+
 def parse_override(text: str) -> tuple[str, Any]:
     """``"a.b=1.5"`` → ``("a.b", 1.5)``; the value is read as YAML (numbers, booleans,
     lists)."""
@@ -546,9 +590,10 @@ def parse_override(text: str) -> tuple[str, Any]:
     if not key:
         raise ConfigError(text, "an override needs a key before '='")
     try:
-        parsed = yaml.safe_load(value) if value.strip() else ""
+        parsed = _load_yaml(value) if value.strip() else ""
     except yaml.YAMLError as exc:
-        raise ConfigError(key, f"cannot read the value {value!r}: {_yaml_problem(exc)}") from None
+        raise ConfigError(key, f"cannot read the value {_short(value)}: "
+                          f"{_yaml_problem(exc)}") from None
     return key, parsed
 
 
@@ -597,15 +642,48 @@ def preset_names() -> list[str]:
     return sorted(p.stem for p in (_configs_dir() / "presets").glob("*.yaml"))
 
 
-def _read_yaml(path: Path, key: str) -> dict:
+def _short(value: Any, limit: int = 80) -> str:
+    """``repr(value)``, cut to ``limit`` characters: a message never echoes a huge value."""
+    text = reprlib.repr(value) if not isinstance(value, str) else repr(value)
+    return text if len(text) <= limit else text[:limit] + "…"
+
+
+def _read_text(path: Path, key: str) -> str:
+    """A config file's text, read once: a regular file (or a pipe the shell opened, as
+    ``<(cat C)`` gives), at most :data:`MAX_CONFIG_BYTES`, UTF-8."""
     try:
-        text = path.read_text()
+        st = os.stat(path)  # before opening: opening a fifo would wait for a writer
     except FileNotFoundError:
         raise ConfigError(key, f"file not found: {path}") from None
     except OSError as exc:
         raise ConfigError(key, f"cannot read {path}: {exc.strerror}") from None
+    shell_pipe = stat.S_ISFIFO(st.st_mode) and str(path).startswith(("/dev/fd/", "/proc/"))
+    if not stat.S_ISREG(st.st_mode) and not shell_pipe:
+        kind = ("a directory" if stat.S_ISDIR(st.st_mode) else "a device" if
+                stat.S_ISCHR(st.st_mode) or stat.S_ISBLK(st.st_mode) else "a fifo" if
+                stat.S_ISFIFO(st.st_mode) else "not a regular file")
+        raise ConfigError(key, f"{path} is {kind}; a config is a regular YAML file")
     try:
-        data = yaml.safe_load(text)
+        with open(path, "rb") as f:
+            raw = f.read(MAX_CONFIG_BYTES + 1)
+    except OSError as exc:
+        raise ConfigError(key, f"cannot read {path}: {exc.strerror}") from None
+    if len(raw) > MAX_CONFIG_BYTES:
+        raise ConfigError(key, f"{path} is larger than {MAX_CONFIG_BYTES // 1024} KiB: not a "
+                          "config")
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        hint = " (an MCAP recording?)" if raw.startswith(b"\x89MCAP") else ""
+        raise ConfigError(key, f"{path} is not UTF-8 text{hint}: byte {exc.start} is "
+                          f"0x{raw[exc.start]:02x}") from None
+
+
+def _read_yaml(path: Path, key: str, text: str | None = None) -> dict:
+    if text is None:
+        text = _read_text(path, key)
+    try:
+        data = _load_yaml(text)
     except yaml.YAMLError as exc:
         raise ConfigError(str(path), f"not valid YAML: {_yaml_problem(exc)}") from None
     if data is None:
@@ -703,9 +781,9 @@ def load_config(path: str | Path | None = None, overrides: Iterable[str] = (),
     else:
         file = Path(path) if path is not None else _configs_dir() / DEFAULT_SCENARIO
         key = str(path) if path is not None else "default scenario"
-        raw_file = _read_yaml(file, key)
+        text = _read_text(file, key)  # once: a pipe (<(cat C)) can be read only once
+        raw_file = _read_yaml(file, key, text)
         where, near, src = str(file), file.parent, (str(path) if path is not None else None)
-        text = file.read_text()
     parsed_over = [parse_override(o) for o in overrides]
 
     # The preset can itself be overridden; find its name first.
@@ -722,6 +800,11 @@ def load_config(path: str | Path | None = None, overrides: Iterable[str] = (),
         raw = _apply_preset(raw, preset, near, seen=())
         raw["plant"]["preset"] = preset
     raw = _merge(raw, raw_file, SCHEMA, where)
+    if data is not None and any(k == "plant.preset" for k, _ in parsed_over):
+        # A replay with another preset: its plant values replace the recorded ones (then the
+        # other overrides apply), as in a file that names it; an unknown name is refused.
+        raw = _apply_preset(raw, preset, None, seen=())
+        raw["plant"]["preset"] = preset
     for k, v in parsed_over:
         if any(part.isdigit() for part in k.split(".")):  # into a list item, checked later
             raw = _set_dotted(raw, k, v)

@@ -25,6 +25,8 @@ class ConfigError(HilError):
     exit_code = 2
 
     def __init__(self, key: str, message: str):
+        key = key if len(key) <= 200 else key[:200] + "…"
+        message = message if len(message) <= 1000 else message[:1000] + "…"
         self.key = key
         self.message = message
         super().__init__(f"{key}: {message}")

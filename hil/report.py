@@ -63,6 +63,9 @@ def parse_window(text: str) -> tuple[float, float]:
         raise ValueError(f"a window is FROM:TO in seconds, e.g. 15:30; got {text!r}") from None
     if not sep or not lo < hi:
         raise ValueError(f"a window is FROM:TO in seconds with FROM < TO; got {text!r}")
+    if not (math.isfinite(lo) and math.isfinite(hi)) or lo < 0:
+        raise ValueError(f"a window is FROM:TO in finite seconds with 0 <= FROM < TO (a run's "
+                         f"time starts at 0); got {text!r}")
     return lo, hi
 
 

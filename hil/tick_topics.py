@@ -260,6 +260,15 @@ def run_metadata(cfg: Config, command: str, backend: str, device: dict | None = 
     }
 
 
+def _size(n: int) -> str:
+    return f"{n / 1e9:.1f} GB" if n >= 1e9 else f"{n / 1e6:.1f} MB"
+
+
+BYTES_PER_TICK = 250
+"""What a tick costs on disk, rounded up (224 bytes measured on paper_sim1 at 1 kHz, timing
+fields included: docs/recording.md): a run checks its recording fits before it starts."""
+
+
 def open_run_recording(cfg: Config, command: str, backend: str, path: str | Path | None,
                        force: bool = False, folder: str | Path = "recordings"):
     """Open the recording of a run: the topics, the metadata and the config attachment.
@@ -269,11 +278,23 @@ def open_run_recording(cfg: Config, command: str, backend: str, path: str | Path
     exclusively (numbered when a run of the same second has the name); a given path is
     refused when it exists (unless ``force``) or is not a regular file.
     """
+    import shutil
     import time
 
     from hil.outputs import claim_output, create_unique
     from hil.recording import Attachment, Recorder
 
+    where = Path(path).parent if path is not None else Path(folder)
+    probe = where if where.is_dir() else Path(".")
+    need = cfg.ticks * BYTES_PER_TICK + (1 << 20)
+    free = shutil.disk_usage(probe).free
+    if need > free:
+        from hil.errors import UsageError
+
+        raise UsageError(f"scenario.duration_s = {cfg['scenario.duration_s']:g} s at "
+                         f"{cfg['scenario.rate_hz']:g} Hz records about {_size(need)}; "
+                         f"{probe} has {_size(free)} free: shorten the run, free some "
+                         "space, record elsewhere (-o) or pass --no-record")
     if path is not None:
         claim = claim_output(path, "-o", force)
     else:

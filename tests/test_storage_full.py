@@ -56,8 +56,10 @@ def _full_disk_run(tmp_path, folder, command) -> None:
     t_fail = float(re.search(r"at t = ([0-9.]+) s", done.stderr).group(1))
     assert 0 < t_fail < 30
     rep = json.loads(done.stdout)
-    assert rep["ticks"] < 30_000  # it stopped, within a second of the failure
-    assert rep["ticks"] / 1000 - t_fail < 1.05
+    # It stopped long before its end: at its first check (once a second of ticks) after the
+    # writer reported; how many ticks that is depends on how far the writer, a chunk at a
+    # time, lags a loop that runs faster than real time.
+    assert t_fail * 1000 < rep["ticks"] < 30_000
     if command[0] == "dry-run":
         assert rep["safe_stop"] == "commanded 0 V and DISARM; the device acknowledged"
     held = int(re.search(r"recorded (\d+) ticks to", done.stderr).group(1))

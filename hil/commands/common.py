@@ -48,6 +48,22 @@ def add_record_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-record", action="store_true", help="do not record")
 
 
+MAX_BAUD = 12_000_000
+"""Fastest UART rate taken (FTDI's high-speed parts reach 12 Mbaud)."""
+
+
+def baud_rate(text: str) -> int:
+    """argparse type of ``--baud``: a whole number of baud, 50 .. 12 000 000."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number of baud, got {text!r}") \
+            from None
+    if not 50 <= value <= MAX_BAUD:
+        raise argparse.ArgumentTypeError(f"expected 50 .. {MAX_BAUD} baud, got {value}")
+    return value
+
+
 def load_from_args(args) -> Config:
     from hil.config import load_config
 

@@ -6,7 +6,7 @@ import json
 import secrets
 import sys
 
-from hil.commands.common import add_config_args, load_from_args, stop_signals
+from hil.commands.common import add_config_args, baud_rate, load_from_args, stop_signals
 from hil.errors import RunError, UsageError
 
 __all__ = ["add_parser", "run"]
@@ -31,7 +31,7 @@ def add_parser(sub) -> None:
     add_config_args(p, optional=True)
     p.add_argument("--port", required=True,
                    help="serial port path or backend URL (as hil run / hil dry-run --backend)")
-    p.add_argument("--baud", type=int, default=921600, help="baud rate (default 921600)")
+    p.add_argument("--baud", type=baud_rate, default=921600, help="baud rate (default 921600)")
     p.add_argument("--bump", action="store_true",
                    help="arm and pulse each rotor at probe.bump_v to check the directions")
     p.add_argument("--seconds", type=float, default=None, metavar="S",
@@ -46,8 +46,11 @@ def _confirm(port: str, volts: float) -> None:
     if not sys.stdin.isatty():
         raise UsageError("refusing to arm the motors for --bump without confirmation: stdin "
                          "is not a terminal; pass --yes")
-    answer = input(f"Arm the TRMS on {port} and pulse each rotor at {volts:g} V? Stand clear "
-                   "of the rotors; the beam will move. [y/N] ")
+    try:
+        answer = input(f"Arm the TRMS on {port} and pulse each rotor at {volts:g} V? Stand "
+                       "clear of the rotors; the beam will move. [y/N] ")
+    except EOFError:  # Ctrl-D: no answer is no
+        raise UsageError("not armed: no answer (end of input)") from None
     if answer.strip().lower() not in ("y", "yes"):
         raise UsageError("not armed: the answer was not yes")
 

@@ -4,7 +4,13 @@ from __future__ import annotations
 
 import sys
 
-from hil.commands.common import add_config_args, add_record_args, add_report_args, load_from_args
+from hil.commands.common import (
+    add_config_args,
+    add_record_args,
+    add_report_args,
+    baud_rate,
+    load_from_args,
+)
 from hil.commands.running import execute
 from hil.errors import UsageError
 from hil.runtime.backends import open_backend
@@ -19,7 +25,7 @@ def add_parser(sub) -> None:
         "out. Exit 0 ran, 2 bad config or usage, 1 the run failed, 130 interrupted.")
     add_config_args(p)
     p.add_argument("--port", required=True, help="serial port path or pyserial URL")
-    p.add_argument("--baud", type=int, default=921600, help="baud rate (default 921600)")
+    p.add_argument("--baud", type=baud_rate, default=921600, help="baud rate (default 921600)")
     p.add_argument("--yes", action="store_true", help="arm without asking")
     p.add_argument("--clear-faults", action="store_true",
                    help="clear the device's latched faults (e.g. a watchdog trip of an earlier "
@@ -33,7 +39,10 @@ def _confirm(port: str) -> None:
     if not sys.stdin.isatty():
         raise UsageError("refusing to arm the motors without confirmation: stdin is not a "
                          "terminal; pass --yes")
-    answer = input(f"Arm the TRMS motors on {port}? Stand clear of the rotors. [y/N] ")
+    try:
+        answer = input(f"Arm the TRMS motors on {port}? Stand clear of the rotors. [y/N] ")
+    except EOFError:  # Ctrl-D: no answer is no
+        raise UsageError("not armed: no answer (end of input)") from None
     if answer.strip().lower() not in ("y", "yes"):
         raise UsageError("not armed: the answer was not yes")
 

@@ -14,7 +14,7 @@ from hil.commands.common import (
     windows_from_args,
 )
 from hil.errors import RunError
-from hil.report import make_report
+from hil.report import RunMetrics
 from hil.simulate import simulate
 from hil.tick_topics import TickLogger, open_run_recording, storage_failure_text
 
@@ -52,11 +52,12 @@ def run(args) -> int:
 
     t0 = time.perf_counter()
     failure = None
+    metrics = RunMetrics(cfg["scenario.rate_hz"], windows, cfg["plant.input_limit_v"])
     try:
         try:
-            trace = simulate(cfg, on_tick)
+            simulate(cfg, on_tick, metrics)  # in bounded memory, whatever the duration
         except RunError as exc:
-            failure, trace = exc, exc.trace
+            failure = exc
             if rec is not None:
                 rec.event(time.time_ns(), 4, "fault", str(exc))
     finally:
@@ -66,16 +67,16 @@ def run(args) -> int:
         # The last chunk did not fit: the run is complete, its recording is not.
         failure = RunError(storage_failure_text(rec.storage_failure(), logger.t0_ns, path))
     wall = time.perf_counter() - t0
-    rep = make_report(trace, windows, cfg["plant.input_limit_v"], cfg.name)
+    rep = metrics.report(cfg.name)
     rep["wall_s"] = wall
-    rep["realtime_factor"] = (trace.n / trace.rate_hz) / wall if wall > 0 else None
+    rep["realtime_factor"] = rep["duration_s"] / wall if wall > 0 else None
     if path is not None:
         rep["recording"] = str(path)
     if failure is not None:
         rep["failed"] = str(failure)
     print_report(rep, args.json)
     if path is not None:
-        held = (rec.written or {}).get("/trms/sample", trace.n)
+        held = (rec.written or {}).get("/trms/sample", metrics.ticks)
         print(f"hil simulate: recorded {held} ticks to {path}", file=sys.stderr)
     if failure is not None:
         print(f"hil simulate: run failed: {failure}", file=sys.stderr)

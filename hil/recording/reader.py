@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import mmap
 import os
+import stat
 import struct
 import warnings
 import zlib
@@ -167,18 +168,25 @@ class _Scan:
     def __init__(self, path: str | os.PathLike[str]):
         self.path = Path(path)
         try:
+            st = os.stat(self.path)  # before opening: opening a fifo waits for a writer
+        except FileNotFoundError:
+            raise ConfigError(str(self.path), "no such file") from None
+        except OSError as exc:
+            raise ConfigError(str(self.path), f"cannot open it: {exc.strerror}") from None
+        if stat.S_ISDIR(st.st_mode):
+            raise ConfigError(str(self.path), "is a folder, not an MCAP file")
+        if not stat.S_ISREG(st.st_mode):
+            raise ConfigError(str(self.path), "not a regular file (a device, fifo or socket); "
+                              "a recording is a regular .mcap file")
+        try:
             with open(self.path, "rb") as f:
                 size = os.fstat(f.fileno()).st_size
                 if size < len(MAGIC):
                     raise ConfigError(str(self.path), "not an MCAP file (shorter than its magic)")
                 self.data = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
                 self.size = size
-        except FileNotFoundError:
-            raise ConfigError(str(self.path), "no such file") from None
-        except IsADirectoryError:
-            raise ConfigError(str(self.path), "is a folder, not an MCAP file") from None
-        except PermissionError:
-            raise ConfigError(str(self.path), "permission denied") from None
+        except OSError as exc:
+            raise ConfigError(str(self.path), f"cannot read it: {exc.strerror}") from None
         if self.data[: len(MAGIC)] != MAGIC:
             self.data.close()
             raise ConfigError(str(self.path), "not an MCAP file (no MCAP magic at the start)")
@@ -509,16 +517,18 @@ def recover(
     Raises ConfigError if the input is missing or not MCAP, or the output cannot be created.
     """
     fixed = Path(fixed_path)
+    scan = _Scan(broken_path)  # a missing, special or unreadable input is refused first
     try:
         same = fixed.exists() and os.path.samefile(fixed, broken_path)
-    except OSError:
+        same = same or fixed.resolve() == Path(broken_path).resolve()
+    except (OSError, RuntimeError):  # a loop of links: not the input, which just opened
         same = False
-    if same or fixed.resolve() == Path(broken_path).resolve():
+    if same:
         # The same file by any name (a hard link, a symbolic link): writing it would truncate
         # the input it is being read from.
+        scan.close()
         raise ConfigError(str(fixed), f"is the same file as {broken_path}; the output must be "
                           "another file")
-    scan = _Scan(broken_path)
     # Written beside the output and renamed over it once complete: a recover that fails
     # (or is killed) leaves no partial output, and an existing one is replaced whole or not.
     partial = fixed.with_name(f".{fixed.name}.partial-{os.getpid()}")
