@@ -172,17 +172,9 @@ class Probe:
         device = self.link.open()
         period_us = int(round(1e6 / cfg["scenario.rate_hz"]))
         limit_v = cfg["probe.bump_v"] if bump else cfg["plant.input_limit_v"]
-        rep = self.link.configure(period_us, int(cfg["runtime.watchdog_ms"] * 1000),
-                                  int(round(limit_v * 1000)))
-        cpr = (rep.enc_yaw_counts_per_rev, rep.enc_pitch_counts_per_rev)
-        tacho = (rep.tacho_tail_nrad_s_per_count / 1e9, rep.tacho_main_nrad_s_per_count / 1e9)
-        if cpr != self.rig.counts_per_rev or tacho != self.rig.rad_s_per_count:
-            self._event("warning", "scales", (
-                f"the device's scale factors differ from the config's: encoders {cpr[0]}, "
-                f"{cpr[1]} counts/rev, tachos {tacho[0]:g}, {tacho[1]:g} rad/s per count "
-                f"(config: {self.rig.counts_per_rev[0]} counts/rev, "
-                f"{self.rig.rad_s_per_count[0]:g} rad/s per count); using the device's"))
-            self.rig = self.rig.with_scales(cpr, tacho)
+        self.link.configure(period_us, int(cfg["runtime.watchdog_ms"] * 1000),
+                            int(round(limit_v * 1000)))
+        self.rig = self.link.adopt_scales(self.rig)
         return device
 
     def close(self) -> str:

@@ -200,23 +200,13 @@ class Runner:
         period_us = int(round(1e6 / rate))
         limit_mv = int(round(self.cfg["plant.input_limit_v"] * 1000))
         try:
-            rep = link.configure(period_us, self.watchdog_us, limit_mv)
+            link.configure(period_us, self.watchdog_us, limit_mv)
         except RunError as exc:
             if "µs per tick" in str(exc):
                 raise RunError(f"{exc} (scenario.rate_hz = {rate:g})") from None
             raise
         # Scale factors travel once, in the config report: the device is the authority.
-        pipe = self.pipe
-        cpr = (rep.enc_yaw_counts_per_rev, rep.enc_pitch_counts_per_rev)
-        tacho = (rep.tacho_tail_nrad_s_per_count / 1e9, rep.tacho_main_nrad_s_per_count / 1e9)
-        if cpr != pipe.rig.counts_per_rev or tacho != pipe.rig.rad_s_per_count:
-            self._event("warning", "scales", (
-                f"the device's scale factors differ from the config's: encoders {cpr[0]}, "
-                f"{cpr[1]} counts/rev (config sensors.encoder_counts_per_rev "
-                f"{pipe.rig.counts_per_rev[0]}), tachos {tacho[0]:g}, {tacho[1]:g} rad/s per "
-                f"count (config sensors.tacho_rad_s_per_count {pipe.rig.rad_s_per_count[0]:g})"
-                "; using the device's"))
-            pipe.rig = pipe.rig.with_scales(cpr, tacho)
+        self.pipe.rig = link.adopt_scales(self.pipe.rig)
         self.result.device = link.device
         self._lockstep = link.lockstep
 

@@ -125,6 +125,22 @@ class DeviceSession:
                                        rep.tacho_main_nrad_s_per_count]})
         return rep
 
+    def adopt_scales(self, rig):
+        """The rig map with the scale factors of the config report (the device is the
+        authority on its encoders and tachos); a difference from the config's is a warning."""
+        rep = self.report
+        cpr = (rep.enc_yaw_counts_per_rev, rep.enc_pitch_counts_per_rev)
+        tacho = (rep.tacho_tail_nrad_s_per_count / 1e9, rep.tacho_main_nrad_s_per_count / 1e9)
+        if cpr == rig.counts_per_rev and tacho == rig.rad_s_per_count:
+            return rig
+        self._event("warning", "scales", (
+            f"the device's scale factors differ from the config's: encoders {cpr[0]}, "
+            f"{cpr[1]} counts/rev (config sensors.encoder_counts_per_rev "
+            f"{rig.counts_per_rev[0]}), tachos {tacho[0]:g}, {tacho[1]:g} rad/s per count "
+            f"(config sensors.tacho_rad_s_per_count {rig.rad_s_per_count[0]:g}); using the "
+            "device's"))
+        return rig.with_scales(cpr, tacho)
+
     def arm(self, clear_faults: bool = False) -> None:
         """ARM until acknowledged, then a 0 V COMMAND answering the last sample: a lockstep
         device ticks on it, and a free-running one starts its first armed tick with a fresh
