@@ -21,6 +21,11 @@
   * ``perturbed_stuck`` (beyond the acceptance): the stuck cases at 5 and 20 s of paper_sim1
     and paper_sim2 on the perturbed plants of seeds 1..3.
 
+- ``monitor_detection_runner``: the same 36 stuck cases through the path a user runs: the run
+  loop (``Runner``) against the in-process fake device (``inproc://fake?stuck=…``,
+  lockstep), which stops at the alarm. Per case: how the run ended, when (s after the
+  freeze), and how far the fake device's true plant was from the frozen reading then.
+
 - ``monitor_us_per_tick``: ``PlausibilityMonitor.update`` timed alone with
   ``perf_counter_ns`` on the recorded samples of healthy paper_sim1 and paper_sim2 runs
   (20 s each; paper_sim1's pitch sits on one count for long stretches, so its predictor runs
@@ -220,7 +225,55 @@ def monitor_us_per_tick() -> dict:
     return out
 
 
+def _runner_case(job) -> dict:
+    import math as _math
+
+    from hil.runtime.backends import open_backend
+    from hil.runtime.runner import Runner
+
+    name, sensor, at = job
+    cfg = _cfg(name)
+    backend = open_backend(f"inproc://fake?mode=lockstep&stuck={sensor}&stuck_at_s={at:g}",
+                           cfg)
+    device = backend.transport.device
+    plant = device.core.plant._plant  # the fake device's true plant
+    i = SENSOR_NAMES.index(sensor)
+    frozen = []
+
+    def on_tick(k, pipe, sample, timing, counters):
+        if not frozen and k * cfg.sample_time_s >= at:
+            frozen.append(pipe.si[i])
+
+    result = Runner(cfg, backend.transport, on_tick=on_tick).run()
+    out = {"scenario": name, "sensor": sensor, "stuck_at_s": at,
+           "ended": "stuck" if result.failure is not None and f"{sensor} looks stuck"
+           in str(result.failure) else (str(result.failure) if result.failure else "done"),
+           "stopped_after_s": _r(result.ticks * cfg.sample_time_s - at)}
+    if frozen:
+        if i < 2:
+            out["truth_away_deg"] = _r(_math.degrees(abs(plant.x[i] - frozen[0])))
+        else:
+            p = build.plant_params(cfg, check=False)
+            rotor = (p.tail, p.main)[i - 2]
+            fs = rotor.speed_full_scale_rad_s * p.input_limit_v / rotor.full_scale_v
+            w = rotor.speed_gain * plant.x[2 + i]
+            out["truth_away_fs_pct"] = _r(100 * abs(w - frozen[0]) / fs, 1)
+    return out
+
+
+def monitor_detection_runner() -> dict:
+    jobs = [(s, n, t) for s in STUCK_SCENARIOS for n in SENSOR_NAMES for t in STUCK_AT_S]
+    t0 = time.perf_counter()
+    with get_context("fork").Pool(WORKERS) as pool:
+        rows = pool.map(_runner_case, jobs, chunksize=1)
+    return {"cases": rows, "stopped": sum(r["ended"] == "stuck" for r in rows),
+            "wrong_sensor_or_other_failure": [r for r in rows
+                                              if r["ended"] not in ("stuck", "done")],
+            "wall_s": round(time.perf_counter() - t0, 1)}
+
+
 BENCHMARKS = {
     "monitor_detection": monitor_detection,
+    "monitor_detection_runner": monitor_detection_runner,
     "monitor_us_per_tick": monitor_us_per_tick,
 }
