@@ -1,8 +1,9 @@
 """A recording whose disk fills up (issue "nothing lost", item 6): the run keeps its loop and
 its safe stop, ends with exit 1 and "recording disk full at t = …", and leaves a file that is
-readable up to there. The disk is a 1 MiB tmpfs (mounting one needs root; where it cannot be
-mounted the tests say so and skip). A file-size limit (RLIMIT_FSIZE) cannot stand in for it:
-it also limits the recorder's shared memory, which is then the first thing to fail."""
+readable up to there. The disk is a small tmpfs (mounting one needs root; where it cannot be
+mounted the tests say so and skip); the run's own check of the free space passes, and another
+program fills the disk while the run records, as happens on a shared lab PC. A file-size limit
+(RLIMIT_FSIZE) cannot stand in for it: it also limits the recorder's shared memory."""
 
 from __future__ import annotations
 
@@ -11,7 +12,9 @@ import json
 import re
 import subprocess
 import sys
+import threading
 import warnings
+from pathlib import Path
 
 import pytest
 from runtime_support import ROOT, SIM1
@@ -20,10 +23,10 @@ from hil.recording import TruncatedRecordingWarning, open_recording, recover
 
 
 @contextlib.contextmanager
-def _small_tmpfs(tmp_path):
+def _small_tmpfs(tmp_path, size: str = "1m"):
     mnt = tmp_path / "small"
     mnt.mkdir()
-    done = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(mnt)],
+    done = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(mnt)],
                           capture_output=True, text=True)
     if done.returncode != 0:
         pytest.skip(f"cannot mount a tmpfs here ({done.stderr.strip()}); the file-size "
@@ -39,16 +42,47 @@ def _hil(*args: str, timeout: float = 120):
                           text=True, timeout=timeout)
 
 
+class _Filler(threading.Thread):
+    """Another program: once the recording has grown past ``after`` bytes, it takes every
+    byte left on the disk."""
+
+    def __init__(self, out: Path, after: int):
+        super().__init__(daemon=True)
+        self.out, self.after = out, after
+        self.stop = threading.Event()
+        self.filled = False
+
+    def run(self) -> None:
+        while not self.stop.is_set():
+            if self.out.exists() and self.out.stat().st_size > self.after:
+                with open(self.out.parent / "filler", "wb", buffering=0) as f:
+                    try:
+                        while f.write(b"\0" * 65536):
+                            pass
+                    except OSError:  # no space left: the disk is full
+                        self.filled = True
+                return
+            self.stop.wait(0.002)
+
+
 @pytest.mark.parametrize("command", [("simulate",), ("dry-run", "--fast")])
 def test_a_full_disk_ends_the_run_cleanly_and_the_file_reads_up_to_there(tmp_path, command):
-    with _small_tmpfs(tmp_path) as folder:
+    with _small_tmpfs(tmp_path, "16m") as folder:
         _full_disk_run(tmp_path, folder, command)
 
 
 def _full_disk_run(tmp_path, folder, command) -> None:
     needle = "recording disk full at t = "
     out = folder / "full.mcap"
-    done = _hil(*command, SIM1, "--set", "scenario.duration_s=30", "-o", str(out), "--json")
+    filler = _Filler(out, after=200_000)
+    filler.start()
+    try:
+        done = _hil(*command, SIM1, "--set", "scenario.duration_s=30", "-o", str(out),
+                    "--json")
+    finally:
+        filler.stop.set()
+        filler.join()
+    assert filler.filled
     assert done.returncode == 1, done.stderr
     assert "Traceback" not in done.stderr
     assert f"run failed: {needle}" in done.stderr
@@ -76,11 +110,10 @@ def _full_disk_run(tmp_path, folder, command) -> None:
     assert not open_recording(fixed).truncated
 
 
-def test_a_disk_full_before_the_recording_starts_is_one_line(tmp_path):
+def test_a_recording_that_would_not_fit_is_refused_before_the_run(tmp_path):
     with _small_tmpfs(tmp_path) as folder:
-        (folder / "filler").write_bytes(b"\0" * ((1 << 20) - 4096))
         done = _hil("simulate", SIM1, "-o", str(folder / "x.mcap"))
-    assert done.returncode == 1, done.stderr
-    assert "cannot write the recording" in done.stderr
-    assert "No space left on device" in done.stderr
+        assert not (folder / "x.mcap").exists()
+    assert done.returncode == 2, done.stderr
+    assert "records about 16.0 MB" in done.stderr and "1.0 MB free" in done.stderr
     assert "Traceback" not in done.stderr
