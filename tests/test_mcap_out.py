@@ -30,7 +30,7 @@ from mcap.writer import CompressionType, Writer
 from mcap_check import check_mcap
 
 from hil.recording import LogLevel, Recorder, open_recording
-from hil.recording.recorder import EVENT_HEAD, RECORDING_END_METADATA
+from hil.recording.handoff import EVENT_HEAD, RECORDING_END_METADATA
 from hil.recording.schema import CDR_LE_HEADER, EVENTS_TOPIC, RING_HEADER, validate_topics
 from hil.recording.writer import FOXGLOVE_LOG_SCHEMA, _FileWriter
 from hil.tick_topics import TOPICS as TICK_TOPICS

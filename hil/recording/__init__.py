@@ -16,6 +16,7 @@ import importlib
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
+    from hil.recording.handoff import Attachment, LogLevel
     from hil.recording.reader import (
         DamagedRecordingWarning,
         Event,
@@ -26,7 +27,7 @@ if TYPE_CHECKING:
         open_recording,
         recover,
     )
-    from hil.recording.recorder import Attachment, LogLevel, Recorder, Topic
+    from hil.recording.recorder import Recorder, Topic
     from hil.recording.schema import FIELD_TYPES, TopicSpec, topics_markdown_table
 
 # Imported on first use (PEP 562): the writer process (``python -m hil.recording.writer``)
@@ -46,7 +47,8 @@ _MODULE_OF = {
         ],
         "hil.recording.reader",
     ),
-    **dict.fromkeys(["Attachment", "LogLevel", "Recorder", "Topic"], "hil.recording.recorder"),
+    **dict.fromkeys(["Attachment", "LogLevel"], "hil.recording.handoff"),
+    **dict.fromkeys(["Recorder", "Topic"], "hil.recording.recorder"),
     **dict.fromkeys(["FIELD_TYPES", "TopicSpec", "topics_markdown_table"], "hil.recording.schema"),
 }
 

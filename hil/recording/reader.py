@@ -36,7 +36,7 @@ from mcap.records import Channel, Header, Metadata, Schema
 from mcap.writer import CompressionType, Writer
 
 from hil.errors import ConfigError
-from hil.recording.recorder import Attachment
+from hil.recording.handoff import Attachment
 from hil.recording.schema import EVENTS_TOPIC, RESERVED_FIELD, cdr_dtype, parse_ros2msg
 
 __all__ = [

@@ -8,17 +8,10 @@ MCAP work, compression and disk I/O, so nothing in the loop's process holds the 
 nothing the disk does can stall the loop. When the ring is full (the writer is stuck for tens of
 seconds) records are dropped and counted, never waited for.
 
-Hand-off protocol (all offsets are *virtual*: they only grow, the ring position is ``v % size``):
-
-* ring record = ``<qII`` header (log time [ns], channel index, record length) + payload
-  (the CDR message of a topic, or an event's packed fields);
-* loop -> writer, notify pipe: ``<qq`` = ``(batch_start, batch_end)``; a batch never crosses
-  the end of the ring; ``(-1, dropped)`` asks the writer to finish the file;
-* writer -> loop, ack pipe: ``<q`` = the offset up to which the writer has copied records out;
-  the first ack (0) says the file is open and the writer ready.
-
-Both pipes are non-blocking on the loop side: one pipe write per batch, and the ack pipe is read
-only when the ring is getting full, so a tick never waits for the writer.
+The hand-off protocol (ring records, the notify, ack and status pipes) is
+:mod:`hil.recording.handoff`, which the writer imports too. Both pipes are non-blocking on the
+loop side: one pipe write per batch, and the ack pipe is read only when the ring is getting
+full, so a tick never waits for the writer.
 """
 
 from __future__ import annotations
@@ -34,8 +27,6 @@ import subprocess
 import sys
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
-from enum import IntEnum
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -44,54 +35,22 @@ import mcap
 
 import hil
 from hil.errors import ConfigError, RunError
+from hil.recording.handoff import (
+    ACK,
+    CLOSE_MARK,
+    EVENT_HEAD,
+    EVENT_TEXT_LIMIT,
+    NOTIFY,
+    RECORDING_END_METADATA,
+    RECORDING_METADATA,
+    STORAGE_FAILURE,
+    WRITTEN,
+    Attachment,
+    LogLevel,
+)
 from hil.recording.schema import CDR_LE_HEADER, RING_HEADER, TopicLayout, TopicSpec, validate_topics
 
 __all__ = ["Attachment", "LogLevel", "Recorder", "Topic"]
-
-NOTIFY = struct.Struct("<qq")
-ACK = struct.Struct("<q")
-CLOSE_MARK = -1
-# Event payload after the ring header: level, line, then the byte lengths of name, message, file.
-EVENT_HEAD = struct.Struct("<BIIII")
-EVENT_TEXT_LIMIT = 16 * 1024  # bytes kept of an event's message
-
-#: Metadata names the recorder writes itself (a caller's metadata may not use them).
-RECORDING_METADATA = "hil.recording"
-RECORDING_END_METADATA = "hil.recording.end"
-
-
-class LogLevel(IntEnum):
-    """Event severity, numbered as foxglove.Log's ``level``."""
-
-    DEBUG = 1
-    INFO = 2
-    WARNING = 3
-    ERROR = 4
-    FATAL = 5
-
-
-@dataclass(frozen=True)
-class Attachment:
-    """A file stored whole in the recording, e.g. the run's config.
-
-    Attributes
-    ----------
-    name : str
-        File name shown by Foxglove, e.g. ``config.yaml``.
-    media_type : str
-        MIME type, e.g. ``application/yaml``.
-    data : bytes
-        Content.
-    log_time_ns, create_time_ns : int
-        Times [ns since the Unix epoch]; 0 when writing means "the time the recording opened".
-    """
-
-    name: str
-    media_type: str
-    data: bytes
-    log_time_ns: int = 0
-    create_time_ns: int = 0
-
 
 class Topic:
     """Handle of one declared per-tick topic: get it from :meth:`Recorder.topic`."""
@@ -452,10 +411,10 @@ class Recorder:
                 continue
             if not isinstance(msg, dict):
                 continue
-            if isinstance(msg.get("storage_failure"), dict) and self._failure is None:
-                self._failure = msg["storage_failure"]
-            if isinstance(msg.get("written"), dict):
-                self._written = msg["written"]
+            if isinstance(msg.get(STORAGE_FAILURE), dict) and self._failure is None:
+                self._failure = msg[STORAGE_FAILURE]
+            if isinstance(msg.get(WRITTEN), dict):
+                self._written = msg[WRITTEN]
 
     # ------------------------------------------------------------------ hand-off
     def _send_batch(self) -> bool:

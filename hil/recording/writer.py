@@ -42,19 +42,21 @@ from typing import Any
 
 import numpy as np
 
+from hil.recording.handoff import (
+    ACK,
+    CLOSE_MARK,
+    EVENT_HEAD,
+    NOTIFY,
+    RECORDING_END_METADATA,
+    STORAGE_FAILURE,
+    WRITTEN,
+)
 from hil.recording.mcap_out import (
     McapOut,
     fixed_block,
     message_dtype,
     message_head,
     message_records,
-)
-from hil.recording.recorder import (
-    ACK,
-    CLOSE_MARK,
-    EVENT_HEAD,
-    NOTIFY,
-    RECORDING_END_METADATA,
 )
 from hil.recording.schema import EVENTS_TOPIC, RING_HEADER, TopicLayout
 
@@ -398,7 +400,7 @@ class _FileWriter:
         except (OSError, ValueError):
             pass
         try:
-            sys.stdout.write(json.dumps({"storage_failure": self.failure}) + "\n")
+            sys.stdout.write(json.dumps({STORAGE_FAILURE: self.failure}) + "\n")
             sys.stdout.flush()
         except OSError:
             pass
@@ -420,7 +422,7 @@ class _FileWriter:
         written = {self.topic_names[i]: self.good_counts.get(cid, 0)
                    for i, cid in enumerate(self.channel_ids)}
         try:  # what the file holds, for the loop's "recorded N ticks"
-            sys.stdout.write(json.dumps({"written": written}) + "\n")
+            sys.stdout.write(json.dumps({WRITTEN: written}) + "\n")
             sys.stdout.flush()
         except OSError:
             pass
@@ -485,7 +487,7 @@ def main(argv: list[str]) -> int:
     try:
         run(ring_fd, notify_fd, ack_fd, out, setup)
     except OSError as exc:  # the file's start could not be written (a full disk at start)
-        sys.stdout.write(json.dumps({"storage_failure": {
+        sys.stdout.write(json.dumps({STORAGE_FAILURE: {
             "errno": exc.errno, "error": exc.strerror or str(exc), "lost_from_ns": 0,
             "file_bytes": 0}}) + "\n")
         sys.stdout.flush()
