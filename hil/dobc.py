@@ -48,7 +48,10 @@ The controller object is immutable configuration; all that changes lives in a
 
 from __future__ import annotations
 
+import itertools
+import linecache
 import math
+import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -139,6 +142,15 @@ def gain_problems(steps: Sequence[Step], gamma: float) -> list[tuple[str, str]]:
     return problems
 
 
+_GENERATED = itertools.count(1)
+"""Numbers the generated tick sources (their file names in tracebacks)."""
+_ARGS = ("t", "x", "xd", "xd_dot", "u_applied")
+_FROM_STATE = frozenset(("st", "eps", "xi", "delta", "vf"))
+"""Names the update binds from the state itself, not from the hand-over."""
+_ASSIGN = re.compile(r"^\s+([A-Za-z_][\w, ]*?),? = ")
+_NAME = re.compile(r"\b[A-Za-z_]\w*\b")
+
+
 @dataclass
 class DobcState:
     """Everything that changes in the controller: filters, compensators, integrators,
@@ -155,12 +167,15 @@ class DobcState:
     v: list[list[float]] = field(default_factory=list)
     dhat: list[list[float]] = field(default_factory=list)
     u_requested: list[float] = field(default_factory=list)
+    pending: tuple | None = None
+    """Between :meth:`DobcController.output` and :meth:`DobcController.update`: the tick's
+    intermediate values the update needs (``None`` when no tick is half done)."""
 
     def copy(self) -> DobcState:
         c = [[list(a) for a in getattr(self, k)] for k in ("vf", "eps", "xi", "delta", "z",
                                                           "zbar", "v", "dhat")]
         return DobcState(c[0], c[1], c[2], c[3], self.started, c[4], c[5], c[6], c[7],
-                         list(self.u_requested))
+                         list(self.u_requested), self.pending)
 
 
 def _solve(M: Vec, b: list[float]) -> list[float]:
@@ -238,10 +253,15 @@ class DobcController:
             "G": tuple(s.g for s in self.steps), "P": params, "KF": self._kf,
             "_solve": _solve, "_start": self._start,
         }
-        exec(compile(self.source, f"<dobc tick: {self.N} steps>", "exec"), namespace)
+        # Registered like the methods dataclasses and attrs generate: a traceback shows the
+        # line, and inspect.getsource finds it.
+        filename = f"<hil.dobc tick: {self.N} steps, #{next(_GENERATED)}>"
+        linecache.cache[filename] = (len(self.source), None,
+                                     self.source.splitlines(keepends=True), filename)
+        exec(compile(self.source, filename, "exec"), namespace)
         self._step = namespace["_step"]
-        self._step_gen = namespace["_step_gen"]
-        self._pending = None
+        self._output = namespace["_output"]
+        self._update = namespace["_update"]
 
     def initial_state(self) -> DobcState:
         """A fresh state: filters start at their first command, eps = xi = 0, dhat_0 = 0."""
@@ -254,7 +274,8 @@ class DobcController:
 
     def step(self, st: DobcState, t: float, x: Vec, xd: Vec, xd_dot: Vec,
              u_applied: Vec) -> list[float]:
-        """One control tick; returns the saturated input ``u_k`` and updates ``st`` in place.
+        """One control tick; returns the saturated input ``u_k`` and updates ``st`` in place:
+        :meth:`output` and :meth:`update` in one (the same lines, without the hand-over).
 
         Parameters
         ----------
@@ -271,32 +292,29 @@ class DobcController:
             saturation and any transport delay); feeds the last step's observer and the
             ``u`` argument of ``f``/``g``.
         """
-        if self._pending is not None:
-            self.finish()
+        if st.pending is not None:
+            self._update(st)
         return self._step(st, t, x, xd, xd_dot, u_applied)
 
-    def begin(self, st: DobcState, t: float, x: Vec, xd: Vec, xd_dot: Vec,
-              u_applied: Vec) -> list[float]:
-        """:meth:`step` in two halves: the input ``u_k`` now, the state advance at
-        :meth:`finish`. A loop sends the input first and advances while the device works.
+    def output(self, st: DobcState, t: float, x: Vec, xd: Vec, xd_dot: Vec,
+               u_applied: Vec) -> list[float]:
+        """This tick's input ``u_k`` (arguments as :meth:`step`), without the state advance:
+        a loop sends it first and calls :meth:`update` while the device works, as Drake
+        separates a system's outputs from its updates.
 
-        ``st.z``, ``zbar``, ``v``, ``dhat`` and ``u_requested`` are this tick's on return;
-        ``eps``, ``xi``, ``vf`` and the observers advance at ``finish``, which the next
-        ``begin`` or ``step`` calls if nobody did. The arithmetic is :meth:`step`'s.
+        ``st.z``, ``zbar``, ``v``, ``dhat`` and ``u_requested`` are this tick's on return,
+        and ``st.pending`` holds what the update needs; ``eps``, ``xi``, ``vf`` and the
+        observers advance at :meth:`update`, which the next ``output`` or ``step`` runs if
+        nobody did. The arithmetic is :meth:`step`'s, to the bit.
         """
-        if self._pending is not None:
-            self.finish()
-        gen = self._step_gen(st, t, x, xd, xd_dot, u_applied)
-        u = next(gen)
-        self._pending = gen
-        return u
+        if st.pending is not None:
+            self._update(st)
+        return self._output(st, t, x, xd, xd_dot, u_applied)
 
-    def finish(self) -> None:
-        """Advance the state of the tick :meth:`begin` started (nothing if none is open)."""
-        gen, self._pending = self._pending, None
-        if gen is not None:
-            for _ in gen:  # runs the rest of the tick; it yields nothing more
-                pass
+    def update(self, st: DobcState) -> None:
+        """Advance ``st`` past the tick :meth:`output` computed (nothing if none is pending)."""
+        if st.pending is not None:
+            self._update(st)
 
     def _start(self, st: DobcState, x: Vec) -> None:
         for i, s in enumerate(self.steps):
@@ -363,7 +381,7 @@ class DobcController:
             L.append(f"    u{j} = {self.u_min[j]!r} if u{j} < {self.u_min[j]!r} else "
                      f"({self.u_max[j]!r} if u{j} > {self.u_max[j]!r} else u{j})")
         L.append(f"    st.u_requested = st.v[{last}]")
-        L.append(f"    yield [{', '.join(f'u{j}' for j in range(n))}]")
+        n_out = len(L)  # the output ends here; the advance follows
 
         # Advance compensators, integrators, filters and observers.
         Ts, bf = self.Ts, 1.0 - self._af
@@ -405,10 +423,21 @@ class DobcController:
                                  if g_entry(i, j, k) != "0.0") + ")" for j in ch) + "]")
         L.append(f"    st.eps = [{', '.join(f'ne{i}' for i in range(N))}]")
         L.append("    st.started = True")
-        # The generator form yields the input before the state advance (``begin``/``finish``);
-        # the plain function is the same lines without the yield, returning the input.
-        L.append(f"    return [{', '.join(f'u{j}' for j in range(n))}]")
-        plain = [line for line in L if not line.startswith("    yield ")]
-        gen = ["def _step_gen" + L[0][len("def _step"):]] + \
-            [line for line in L[1:] if not line.startswith("    return ")]
-        return "\n".join(plain) + "\n\n\n" + "\n".join(gen) + "\n"
+        ret = f"    return [{', '.join(f'u{j}' for j in range(n))}]"
+        out_lines, adv_lines = L[1:n_out], L[n_out:]
+        # What the advance reads of the output's locals: handed over in st.pending.
+        assigned = set(_ARGS)
+        for line in out_lines:
+            m = _ASSIGN.match(line)
+            if m:
+                assigned.update(name.strip() for name in m.group(1).split(",") if name.strip())
+        used = set(_NAME.findall("\n".join(adv_lines)))
+        handed = sorted((used & assigned) - _FROM_STATE)
+        pack = ", ".join(handed) + ","
+        step = [L[0], *out_lines, *adv_lines, ret]
+        output = ["def _output" + L[0][len("def _step"):], *out_lines,
+                  f"    st.pending = ({pack})", ret]
+        update = ["def _update(st):", f"    {pack} = st.pending",
+                  "    eps = st.eps; xi = st.xi; delta = st.delta; vf = st.vf", *adv_lines,
+                  "    st.pending = None"]
+        return "\n\n\n".join("\n".join(f) for f in (step, output, update)) + "\n"

@@ -78,7 +78,7 @@ class ControlPipeline:
         self.last_k = k
         ref = self.reference.at(t)
         ctl = self.controller
-        u = (ctl.step if advance else ctl.begin)(self.ctl_state, t, x, ref[:2], ref[2:], u_eff)
+        u = (ctl.step if advance else ctl.output)(self.ctl_state, t, x, ref[:2], ref[2:], u_eff)
         lim = self.limit_v
         self.mv = rig.mv_to_wire(volts_to_mv(u[0], lim), volts_to_mv(u[1], lim))
         self.x_hat, self.ref, self.si, self.u, self.u_eff = x, ref, si, u, u_eff
@@ -89,6 +89,6 @@ class ControlPipeline:
         controller's state advance (after ``tick(..., advance=False)``) and the estimator's
         prediction. A loop calls this once its command is out; ``tick`` works without it and
         gives the same result."""
-        self.controller.finish()
+        self.controller.update(self.ctl_state)
         if not self.ideal:
             self.estimator.predict(self.est_state)
