@@ -355,11 +355,13 @@ class Runner:
         last_t_us = None
         wake = None  # free-run: when the next sample is due, less a margin (s from now)
         spin = self._spin_before_sample
+        heard = False  # bytes arrived since the last armed sample (for the timeout's message)
         while True:
             data = tr.read(timeout, wake)
             t_rx = clock()
             sample = None
             if data:
+                heard = True
                 msgs = feed(data)
                 state = s.state
                 if state is not LinkState.ARMED:
@@ -388,11 +390,12 @@ class Runner:
                 # Checked on every pass: a stream of bytes without a valid armed sample (bad
                 # frames, other messages, unarmed samples) times out as silence does.
                 if now - last_rx > timeout:
-                    what = "armed sample" if data else "sample"
+                    what = "armed sample" if heard else "sample"
                     raise LinkLost(f"no {what} for {timeout * 1000:.0f} ms "
                                    f"(runtime.link_timeout_ms): the link is lost")
                 continue
             last_rx = now
+            heard = False
             status = sample.status
             if last_k < 0:
                 k = 0
