@@ -34,6 +34,19 @@ def _processes_with(marker: str) -> list[int]:
     return found
 
 
+def _recorded_ticks(path) -> int:
+    """Ticks of the file as it stands (a recording being written reads as truncated)."""
+    if not path.exists():
+        return 0
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            ticks = open_recording(path).columns("/trms/sample")["tick"]
+        except Exception:  # noqa: BLE001 - the header may be half written this instant
+            return 0
+    return int(ticks[-1]) if len(ticks) else 0
+
+
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="Linux process model")
 def test_kill_9_of_a_realtime_dry_run_is_recovered_up_to_one_second_before(tmp_path):
     broken, fixed = tmp_path / "killed.mcap", tmp_path / "fixed.mcap"
@@ -48,7 +61,13 @@ def test_kill_9_of_a_realtime_dry_run_is_recovered_up_to_one_second_before(tmp_p
          "--set", "runtime.max_consecutive_lost_samples=1000", "-o", str(broken), "--json"],
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True, cwd=tmp_path)
     try:
-        time.sleep(11.0)
+        # Until the file on disk holds ten seconds of ticks (the writer flushes a chunk at
+        # least every 0.75 s): then the kill, about a second later than the last tick there.
+        wait_until = time.monotonic() + 60
+        while _recorded_ticks(broken) < 10_000:
+            assert proc.poll() is None, proc.stderr.read().decode()
+            assert time.monotonic() < wait_until, "the dry run recorded no 10 s in 60 s"
+            time.sleep(0.2)
         assert proc.poll() is None, proc.stderr.read().decode()
         killed_at_ns = time.time_ns()
         os.killpg(proc.pid, signal.SIGKILL)  # the host and its recording writer, at once

@@ -166,8 +166,9 @@ def test_events_metadata_and_attachments_round_trip(reference):
 
 # ---------------------------------------------------------------- the independent reader
 def test_independent_reader_decodes_every_message_and_finds_a_complete_summary(reference):
-    # mcap-ros2-support belongs in the dev extra; skip (not fail) where it is not installed yet
-    decoder = pytest.importorskip("mcap_ros2.decoder")
+    # mcap-ros2-support is in the dev extra: the suite requires it (a skip would drop the
+    # one check by a decoder that is not ours)
+    import mcap_ros2.decoder as decoder
     expected = {
         "/all": expected_columns(ALL_TYPES, all_types_rows(TICKS)),
         "/padded": expected_columns(PADDED, padded_rows(TICKS)),
@@ -302,11 +303,18 @@ def test_a_stalled_writer_makes_log_drop_not_block(tmp_path):
     try:
         with Recorder.open(path, {"/padded": PADDED}, ring_bytes=ring) as rec:
             topic = rec.topic("/padded")
-            rec.log(topic, T0, (True, 0.0))
-            time.sleep(0.3)  # the first batch reaches the writer
+            # A first batch (beyond one hand-off period of log time) reaches the writer and
+            # is acknowledged: the writer is up and copying, then it stalls.
+            i0 = 0
+            while rec._acked == 0:
+                rec.log(topic, T0 + i0 * TICK, (True, float(i0)))
+                i0 += 1
+                if i0 % 100 == 0:
+                    rec._read_acks()
+                    time.sleep(0.001)
             os.kill(rec.writer_pid, signal.SIGSTOP)
             try:
-                for i in range(1, logged):
+                for i in range(i0, logged):
                     rec.log(topic, T0 + i * TICK, (True, float(i)))
                 dropped = rec.dropped
             finally:
@@ -326,7 +334,7 @@ def test_a_dead_writer_is_a_run_error_not_a_silent_gap(tmp_path):
     rec = Recorder.open(tmp_path / "dead.mcap", {"/padded": PADDED})
     topic = rec.topic("/padded")
     os.kill(rec.writer_pid, signal.SIGKILL)
-    time.sleep(0.2)
+    rec._process.wait(timeout=10)  # dead, its pipes closed
     with pytest.raises(RunError, match="recording writer .* died"):
         for i in range(10_000):  # the next hand-off (50 ms of log time) finds the pipe broken
             rec.log(topic, T0 + i * TICK, (True, float(i)))
