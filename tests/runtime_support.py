@@ -42,6 +42,21 @@ WATCHDOG_SLACK = ("runtime.watchdog_ms=500",)
 LOSS_SLACK = ("runtime.max_consecutive_lost_samples=500",)
 
 
+def rt_privileges() -> bool:
+    """Whether this machine lets a process use SCHED_FIFO, lock its memory and hold the CPU
+    latency request (root, as in this project's CI): tests of the settings in force need it;
+    the refusals are tested apart (tests/test_rt.py)."""
+    from hil.runtime.rt import CPU_LATENCY_DEVICE, cpu_latency_in_force
+
+    if not sys.platform.startswith("linux") or not os.access(CPU_LATENCY_DEVICE, os.W_OK) \
+            or cpu_latency_in_force() is None:
+        return False
+    out = subprocess.run([sys.executable, "-c", "import os\ntry:\n os.sched_setscheduler(0, "
+                          "os.SCHED_FIFO, os.sched_param(1)); print(1)\nexcept OSError: "
+                          "print(0)"], capture_output=True, text=True)
+    return out.stdout.strip() == "1"
+
+
 def sets(*overrides: str) -> list[str]:
     """``--set A --set B ...``"""
     return [arg for o in overrides for arg in ("--set", o)]

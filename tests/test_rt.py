@@ -9,6 +9,7 @@ import sys
 
 import pytest
 
+from hil.runtime import rt
 from hil.runtime.rt import CPU_LATENCY_DEVICE, cpu_latency_in_force, cpu_latency_request, realtime
 
 linux = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="Linux scheduler")
@@ -23,19 +24,55 @@ def test_priority_zero_keeps_the_normal_scheduler():
         assert os.sched_getscheduler(0) == before
 
 
+def _fifo_allowed() -> bool:
+    """Whether this process may switch to SCHED_FIFO (root, or an rtprio limit)."""
+    if not sys.platform.startswith("linux"):
+        return False
+    out = subprocess.run([sys.executable, "-c", "import os\ntry:\n os.sched_setscheduler(0, "
+                          "os.SCHED_FIFO, os.sched_param(1)); print(1)\nexcept OSError: "
+                          "print(0)"], capture_output=True, text=True)
+    return out.stdout.strip() == "1"
+
+
+FIFO_ALLOWED = _fifo_allowed()
+needs_fifo = pytest.mark.skipif(not FIFO_ALLOWED, reason="SCHED_FIFO not allowed here (no "
+                                "root, no rtprio limit): the refusal is tested instead")
+
+
+def _refuse_fifo(monkeypatch) -> None:
+    """The OS's answer to an unprivileged process: SCHED_FIFO is EPERM (the normal scheduler
+    stays allowed)."""
+    real = rt.os.sched_setscheduler
+
+    def setscheduler(pid, policy, param):
+        if policy & ~os.SCHED_RESET_ON_FORK == os.SCHED_FIFO:
+            raise PermissionError(1, "Operation not permitted")
+        return real(pid, policy, param)
+
+    monkeypatch.setattr(rt.os, "sched_setscheduler", setscheduler)
+
+
+@needs_fifo
 @linux
-def test_fifo_is_in_force_inside_and_undone_after_or_the_refusal_is_named():
+def test_fifo_is_in_force_inside_and_undone_after():
     with realtime(30, lock_memory=False) as what:
         policy = os.sched_getscheduler(0) & ~os.SCHED_RESET_ON_FORK
-        assert what.fifo == str(what).startswith("SCHED_FIFO 30")
-        if what.fifo:
-            assert policy == os.SCHED_FIFO and os.sched_getparam(0).sched_priority == 30
-            # A child (the recording's writer) starts under the normal scheduler.
-            out = subprocess.run([sys.executable, "-c", "import os; print(os."
-                                  "sched_getscheduler(0))"], capture_output=True, text=True)
-            assert int(out.stdout) == os.SCHED_OTHER
-        else:
-            assert what.refused and "refused" in str(what) and policy == os.SCHED_OTHER
+        assert what.fifo and str(what).startswith("SCHED_FIFO 30") and not what.refused
+        assert policy == os.SCHED_FIFO and os.sched_getparam(0).sched_priority == 30
+        # A child (the recording's writer) starts under the normal scheduler.
+        out = subprocess.run([sys.executable, "-c", "import os; print(os."
+                              "sched_getscheduler(0))"], capture_output=True, text=True)
+        assert int(out.stdout) == os.SCHED_OTHER
+    assert os.sched_getscheduler(0) == os.SCHED_OTHER
+
+
+@linux
+def test_a_refused_fifo_is_named_and_the_run_goes_on_normally(monkeypatch):
+    _refuse_fifo(monkeypatch)
+    with realtime(30, lock_memory=False) as what:
+        assert not what.fifo and what.refused
+        assert str(what) == "normal (SCHED_FIFO refused: Operation not permitted)", str(what)
+        assert os.sched_getscheduler(0) & ~os.SCHED_RESET_ON_FORK == os.SCHED_OTHER
     assert os.sched_getscheduler(0) == os.SCHED_OTHER
 
 
@@ -66,18 +103,27 @@ needs_latency_device = pytest.mark.skipif(
     reason=f"needs write access to {CPU_LATENCY_DEVICE} (root)")
 
 
-@linux
-def test_the_cpu_latency_request_holds_inside_and_is_dropped_after_or_the_refusal_is_named():
+@needs_latency_device
+def test_the_cpu_latency_request_holds_inside_and_is_dropped_after():
     before = cpu_latency_in_force()
     with realtime(0, lock_memory=False, cpu_latency_us=0) as what:
-        if what.cpu_latency_us is not None:
-            assert str(what) == "normal, CPU latency 0 µs" and what.idle_polls
-            assert not what.refused
-            assert cpu_latency_in_force() == 0  # the kernel keeps to it while we hold it
-        else:
-            assert what.refused and "CPU latency request refused" in str(what)
-            assert not what.idle_polls
+        assert what.cpu_latency_us == 0 and str(what) == "normal, CPU latency 0 µs"
+        assert what.idle_polls and not what.refused
+        assert cpu_latency_in_force() == 0  # the kernel keeps to it while we hold it
     assert cpu_latency_in_force() == before
+
+
+@linux
+def test_a_refused_cpu_latency_request_is_named(monkeypatch, tmp_path):
+    denied = tmp_path / "cpu_dma_latency"
+    denied.write_bytes(b"")
+    denied.chmod(0o400)  # read-only: what a non-root user meets
+    real = rt.cpu_latency_request
+    monkeypatch.setattr(rt, "cpu_latency_request", lambda us: real(
+        us, str(denied if os.geteuid() else tmp_path / "absent")))
+    with realtime(0, lock_memory=False, cpu_latency_us=0) as what:
+        assert what.refused and not what.idle_polls and what.cpu_latency_us is None
+        assert "CPU latency request refused" in str(what)
 
 
 @needs_latency_device

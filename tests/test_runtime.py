@@ -22,6 +22,7 @@ from runtime_support import (
     InProcessRun,
     cli,
     ran_to_the_end,
+    rt_privileges,
     safe_stops,
     sets,
 )
@@ -322,6 +323,8 @@ def test_run_over_pyserial_socket_url_to_a_tcp_emulator(tmp_path):
         emulator.kill()
 
 
+@pytest.mark.skipif(not rt_privileges(), reason="needs SCHED_FIFO, mlockall and the CPU "
+                    "latency device (root); the refusals are tested in test_rt.py")
 def test_real_time_settings_take_effect_before_arm_and_the_rig_watchdog_holds():
     """Locking the memory takes tens of ms: done after ARM it tripped a 20 ms device
     watchdog (seen in the record_us_per_tick benchmark). With the rig's watchdog, a
@@ -335,10 +338,7 @@ def test_real_time_settings_take_effect_before_arm_and_the_rig_watchdog_holds():
     res = run.run()
     assert res.failure is None, res.failure
     assert run.core.faults == 0
-    assert run.result.scheduling.startswith(("SCHED_FIFO 50", "normal (SCHED_FIFO refused"))
-    assert "memory locked" in res.scheduling or "memory not locked" in res.scheduling
-    assert res.scheduling.endswith(("CPU latency 0 µs", "CPU latency request refused "
-                                    "(Permission denied)"))
+    assert res.scheduling == "SCHED_FIFO 50, memory locked, CPU latency 0 µs"
     assert ran_to_the_end(res.ticks, 500)
     assert os.sched_getscheduler(0) == os.SCHED_OTHER  # undone after the run
     assert cpu_latency_in_force() in (None, latency_before)  # the request was dropped
@@ -378,6 +378,8 @@ def test_a_device_clock_slip_is_counted_apart_from_missed_ticks():
     assert rep["timing"]["device_slips"] == res.device_slips
 
 
+@pytest.mark.skipif(not rt_privileges(), reason="needs the CPU latency device (root); the "
+                    "refusal is tested in test_rt.py")
 def test_the_loop_holds_the_cpu_latency_request_while_it_runs_and_minus_one_makes_none():
     """runtime.cpu_latency_us = 0 (the default): idle CPUs poll while the loop runs (where
     the OS allows the request), and not after; -1: no request at all."""
@@ -395,7 +397,7 @@ def test_the_loop_holds_the_cpu_latency_request_while_it_runs_and_minus_one_make
         if value == "-1":
             assert res.scheduling == "normal"
             assert seen[value] == before
-        elif "refused" not in res.scheduling:
+        else:
             assert res.scheduling == "normal, CPU latency 0 µs"
             assert seen[value] == 0
         assert cpu_latency_in_force() == before
