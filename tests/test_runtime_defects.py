@@ -21,7 +21,7 @@ from runtime_support import (
     sets,
 )
 
-from drivers.codec import TO_DEVICE, Command, Deframer, Disarm, encode, encode_frame
+from drivers.codec import TO_DEVICE, Arm, Command, Deframer, Disarm, encode, encode_frame
 from hil.config import load_config
 from hil.runtime import runner as runner_module
 from hil.runtime.backends import open_backend
@@ -90,13 +90,14 @@ def test_unarmed_samples_after_the_arm_ack_time_out_rather_than_run_forever():
     ends the run (unarmed samples no longer count as the link being alive)."""
     run = InProcessRun("inproc://fake?mode=free-run", [*WATCHDOG_SLACK, *LOSS_SLACK],
                        duration_s=30)
-    arm = run.runner._arm
+    core = run.core
+    on_arm = core._handlers[Arm]
 
-    def arm_then_disarm() -> None:
-        arm()
-        run.device.receive(encode(Disarm(0x7777)), run.transport._clock())
+    def ack_but_stay_disarmed(msg, now, out) -> None:  # before any tick can run armed
+        on_arm(msg, now, out)
+        core._disarm(now)
 
-    run.runner._arm = arm_then_disarm
+    core._handlers[Arm] = ack_but_stay_disarmed
     result = run.run(timeout_s=10)
     assert "no armed sample for 100 ms" in str(result.failure), result.failure
     assert result.ticks == 0
