@@ -132,6 +132,9 @@ def _captured_ticks() -> tuple[object, list[tuple[str, int, tuple]]]:
         def log(self, topic, log_time_ns, values):
             calls.append((topic, log_time_ns, values))
 
+        def storage_failure(self):  # a capture in memory never fills a disk
+            return None
+
     logger = TickLogger(Capture(), time.time_ns(), round(cfg.sample_time_s * 1e9))
     simulate(cfg, lambda k, pipe, counts, mv_eff, plant: logger.log(
         k, pipe, (*counts, *mv_eff), k * 1000, k & 0xFFFF, 2))
