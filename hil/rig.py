@@ -20,12 +20,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
-__all__ = ["RigMap", "CHANNELS", "SENSOR_CHANNELS", "OUTPUT_CHANNELS"]
-
-SENSOR_CHANNELS = ("enc_yaw", "enc_pitch", "tacho_tail", "tacho_main")
-OUTPUT_CHANNELS = ("out_tail", "out_main")
-CHANNELS = SENSOR_CHANNELS + OUTPUT_CHANNELS
-"""Every channel of the bridge, as the config's ``rig:`` section and the fake device name them."""
+__all__ = ["RigMap"]
 
 TWO_PI = 2.0 * math.pi
 

@@ -156,12 +156,19 @@ class TickLogger:
         self._check_every = max(1, round(1e9 / period_ns))  # once a second of ticks
         self._next_check = self._check_every
 
-    def check_storage(self) -> None:
-        """Raise ``RunError`` if the recording can no longer be written (a full disk): the
-        run stops safely with that reason, and the file is readable up to there."""
+    def storage_error(self) -> RunError | None:
+        """The failure to name if the recording can no longer be written (a full disk), or
+        ``None``: the file is readable up to there."""
         failure = self.rec.storage_failure()
-        if failure is not None:
-            raise RunError(storage_failure_text(failure, self.t0_ns, self.rec.path))
+        if failure is None:
+            return None
+        return RunError(storage_failure_text(failure, self.t0_ns, self.rec.path))
+
+    def check_storage(self) -> None:
+        """Raise :meth:`storage_error` if there is one: the run stops safely with it."""
+        error = self.storage_error()
+        if error is not None:
+            raise error
 
     def log(self, k: int, pipe, sample: tuple, t_device_us: int, seq: int, status: int,
             timing: tuple = NO_TIMING) -> None:

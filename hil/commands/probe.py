@@ -78,6 +78,44 @@ def _table(bump: dict) -> str:
     return "\n".join(rows)
 
 
+def _steps(probe, cfg, args, result: dict, out) -> None:
+    """Bring-up, the stream and the bump test, filling ``result``; the caller stops safely."""
+    result["device"] = probe.connect(args.bump)
+    if not args.json:
+        d = result["device"]
+        print(f"device: protocol {d['proto']}, firmware {d['firmware']}, uid "
+              f"{d['device_uid']}, reset cause {d['reset_cause']}, faults "
+              f"0x{d['faults']:04x}", file=out)
+        print(f"configured: {d['tick_period_us']} µs per tick, watchdog "
+              f"{d['watchdog_us'] / 1000:g} ms, voltage limit ±{d['voltage_limit_mv']} mV, "
+              f"mode {('free-run', 'lockstep')[d['mode']]}, encoders "
+              f"{d['encoder_counts_per_rev']} counts/rev, tachos "
+              f"{[k / 1e9 for k in d['tacho_nrad_s_per_count']]} rad/s per count",
+              file=out)
+    seconds = args.seconds
+    if seconds is not None or not args.bump:
+        tty = out.isatty() and not args.json
+
+        def show(r):
+            if args.json:
+                return
+            out.write(("\r" if tty else "") + _line(r) + ("" if tty else "\n"))
+            out.flush()
+
+        result["stream"] = probe.stream(seconds, 0.25 if tty else 1.0, show)
+        if tty:
+            out.write("\n")
+    if args.bump:
+        probe.wait_still()
+        if not args.json:
+            print(f"arming with a ±{cfg['probe.bump_v']:g} V limit", file=out, flush=True)
+        lines: list[str] = []
+        result["bump"] = probe.bump(lines.append)  # disarmed when it returns
+        if not args.json:
+            print("\n".join(lines), file=out)
+            print(_table(result["bump"]), file=out)
+
+
 def run(args) -> int:
     from hil.config import load_config
     from hil.runtime.backends import open_backend
@@ -102,54 +140,18 @@ def run(args) -> int:
             print(f"hil probe: warning: {message}", file=sys.stderr)
 
     backend = open_backend(url, cfg)
-    stopping = stop_signals()
-    stopping.__enter__()
     probe = Probe(cfg, backend.transport, secrets.randbits(32) or 1, event)
     result: dict = {"backend": url}
     failure: BaseException | None = None
     try:
-        result["device"] = probe.connect(args.bump)
-        if not args.json:
-            d = result["device"]
-            print(f"device: protocol {d['proto']}, firmware {d['firmware']}, uid "
-                  f"{d['device_uid']}, reset cause {d['reset_cause']}, faults "
-                  f"0x{d['faults']:04x}", file=out)
-            print(f"configured: {d['tick_period_us']} µs per tick, watchdog "
-                  f"{d['watchdog_us'] / 1000:g} ms, voltage limit ±{d['voltage_limit_mv']} mV, "
-                  f"mode {('free-run', 'lockstep')[d['mode']]}, encoders "
-                  f"{d['encoder_counts_per_rev']} counts/rev, tachos "
-                  f"{[k / 1e9 for k in d['tacho_nrad_s_per_count']]} rad/s per count",
-                  file=out)
-        seconds = args.seconds
-        if seconds is not None or not args.bump:
-            tty = out.isatty() and not args.json
-
-            def show(r):
-                if args.json:
-                    return
-                out.write(("\r" if tty else "") + _line(r) + ("" if tty else "\n"))
-                out.flush()
-
-            result["stream"] = probe.stream(seconds, 0.25 if tty else 1.0, show)
-            if tty:
-                out.write("\n")
-        if args.bump:
-            probe.wait_still()
-            if not args.json:
-                print(f"arming with a ±{cfg['probe.bump_v']:g} V limit", file=out, flush=True)
-            lines: list[str] = []
-            result["bump"] = probe.bump(lines.append)
-            result["safe_stop"] = probe.close()
-            if not args.json:
-                print("\n".join(lines), file=out)
-                print(_table(result["bump"]), file=out)
+        with stop_signals():  # restored before the teardown below
+            _steps(probe, cfg, args, result, out)
     except KeyboardInterrupt as exc:
         failure = exc
     except RunError as exc:
         failure = exc
         result["failed"] = str(exc)
     finally:
-        stopping.__exit__(None, None, None)
         result["safe_stop"] = probe.close()
         backend.close()
     if args.json:

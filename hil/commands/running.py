@@ -14,10 +14,10 @@ from collections.abc import Callable
 
 from hil.commands.common import print_report, stop_signals, windows_from_args
 from hil.config import Config
-from hil.errors import RunError, UsageError
+from hil.errors import UsageError
 from hil.runtime.backends import Backend
 from hil.runtime.runner import Runner
-from hil.tick_topics import TickLogger, open_run_recording, storage_failure_text
+from hil.tick_topics import TickLogger, open_run_recording
 
 __all__ = ["execute"]
 
@@ -166,17 +166,15 @@ def execute(cfg: Config, url: str, open_backend: Callable[[], Backend], args,
             rec.event(time.time_ns(), _LEVELS.get(level, 2), name, message)
             console.event(level, name, message)
 
-    stopping = stop_signals()
-    stopping.__enter__()
     console.start()
     try:
-        runner = Runner(cfg, backend.transport, windows=windows, on_tick=on_tick,
-                        on_event=on_event, session_id=secrets.randbits(32) or 1,
-                        clear_faults=getattr(args, "clear_faults", False))
-        console.runner = runner
-        result = runner.run()
+        with stop_signals():  # restored before the teardown below
+            runner = Runner(cfg, backend.transport, windows=windows, on_tick=on_tick,
+                            on_event=on_event, session_id=secrets.randbits(32) or 1,
+                            clear_faults=getattr(args, "clear_faults", False))
+            console.runner = runner
+            result = runner.run()
     finally:
-        stopping.__exit__(None, None, None)
         try:
             backend.close(wait=False)  # the child exits while the recording is finalised
             console.close()
@@ -184,11 +182,11 @@ def execute(cfg: Config, url: str, open_backend: Callable[[], Backend], args,
                 rec.close()
         finally:
             backend.wait()
-    if rec is not None and result.failure is None and rec.storage_failure() is not None:
-        # The last chunk did not fit: the run is complete, its recording is not.
-        result.failure = RunError(storage_failure_text(rec.storage_failure(), logger.t0_ns,
-                                                       path))
-        result.phase = "fault"
+    if logger is not None and result.failure is None:
+        # The last chunk may not have fitted: the run is complete, its recording is not.
+        result.failure = logger.storage_error()
+        if result.failure is not None:
+            result.phase = "fault"
     rep = result.report(cfg.name)
     rep["backend"] = backend.url
     rep["device"] = result.device

@@ -16,7 +16,7 @@ from hil.commands.common import (
 from hil.errors import RunError
 from hil.report import RunMetrics
 from hil.simulate import simulate
-from hil.tick_topics import TickLogger, open_run_recording, storage_failure_text
+from hil.tick_topics import TickLogger, open_run_recording
 
 _ARMED = 0x2  # drivers.codec.Status.ARMED: an in-process plant is armed from tick 0
 
@@ -63,9 +63,9 @@ def run(args) -> int:
     finally:
         if rec is not None:
             rec.close()
-    if rec is not None and failure is None and rec.storage_failure() is not None:
-        # The last chunk did not fit: the run is complete, its recording is not.
-        failure = RunError(storage_failure_text(rec.storage_failure(), logger.t0_ns, path))
+    if rec is not None and failure is None:
+        # The last chunk may not have fitted: the run is complete, its recording is not.
+        failure = logger.storage_error()
     wall = time.perf_counter() - t0
     rep = metrics.report(cfg.name)
     rep["wall_s"] = wall

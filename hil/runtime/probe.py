@@ -173,7 +173,8 @@ class Probe:
         period_us = int(round(1e6 / cfg["scenario.rate_hz"]))
         limit_v = cfg["probe.bump_v"] if bump else cfg["plant.input_limit_v"]
         self.link.configure(period_us, int(cfg["runtime.watchdog_ms"] * 1000),
-                            int(round(limit_v * 1000)))
+                            int(round(limit_v * 1000)),
+                            asked_by=f"scenario.rate_hz = {cfg['scenario.rate_hz']:g}")
         self.rig = self.link.adopt_scales(self.rig)
         return device
 

@@ -199,12 +199,8 @@ class Runner:
         rate = self.cfg["scenario.rate_hz"]
         period_us = int(round(1e6 / rate))
         limit_mv = int(round(self.cfg["plant.input_limit_v"] * 1000))
-        try:
-            link.configure(period_us, self.watchdog_us, limit_mv)
-        except RunError as exc:
-            if "µs per tick" in str(exc):
-                raise RunError(f"{exc} (scenario.rate_hz = {rate:g})") from None
-            raise
+        link.configure(period_us, self.watchdog_us, limit_mv,
+                       asked_by=f"scenario.rate_hz = {rate:g}")
         # Scale factors travel once, in the config report: the device is the authority.
         self.pipe.rig = link.adopt_scales(self.pipe.rig)
         self.result.device = link.device

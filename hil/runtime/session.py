@@ -103,8 +103,10 @@ class DeviceSession:
                         "devices/ttyUSBn/latency_timer, or a udev rule)")
         return self.device
 
-    def configure(self, period_us: int, watchdog_us: int, limit_mv: int) -> ConfigReport:
-        """CONFIGURE until CONFIG_REPORT; refuses a device that runs at another period."""
+    def configure(self, period_us: int, watchdog_us: int, limit_mv: int,
+                  asked_by: str = "") -> ConfigReport:
+        """CONFIGURE until CONFIG_REPORT; refuses a device that runs at another period
+        (``asked_by``: the config key behind the period, for the message)."""
         s, tr = self.host, self.transport
         tr.write(s.configure(period_us, watchdog_us, limit_mv))
         self.exchange_until(lambda: s.state is LinkState.READY, "configure",
@@ -112,7 +114,8 @@ class DeviceSession:
         rep = s.config
         if rep.tick_period_us != period_us:
             raise RunError(f"configure: the device runs at {rep.tick_period_us} µs per tick, "
-                           f"the config asks {period_us} µs")
+                           f"the config asks {period_us} µs"
+                           + (f" ({asked_by})" if asked_by else ""))
         self.report = rep
         self.lockstep = rep.mode == Mode.LOCKSTEP
         self.device.update({
