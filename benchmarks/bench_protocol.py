@@ -4,7 +4,7 @@
   one COMMAND, in µs per pair: ``{"median", "p99", "cobs_c"}`` over batches (``cobs_c``: the
   COBS C extension was used). Target: median <= 10 µs.
 - ``pty_roundtrips_per_s``: a lockstep ``hil emulate --plant integrator`` in a child process,
-  its pty opened with pyserial and driven by ``drivers.host.HostSession``; SAMPLE -> COMMAND
+  its pty opened with pyserial and driven by ``trms_link.host.HostSession``; SAMPLE -> COMMAND
   -> next SAMPLE round trips per second, the median over windows. Target: >= 5000. The loop
   reads and writes the port's descriptor directly, as the host runtime does (pyserial's
   ``write`` adds two ``select`` calls). The stand-in plant keeps the figure about the link and
@@ -23,8 +23,8 @@ from pathlib import Path
 
 import serial
 
-from drivers.codec import ACCELERATED, Deframer, encode_command, encode_sample
-from drivers.host import HostSession, LinkState
+from trms_link.codec import ACCELERATED, Deframer, encode_command, encode_sample
+from trms_link.host import HostSession, LinkState
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -19,7 +19,7 @@ __all__ = ["main"]
 COMMAND_MODULES = {
     "hil.commands.simulate": ("simulate",),
     "hil.commands.check": ("check",),
-    "drivers.cli_emulate": ("emulate", "fake-device"),
+    "hil.commands.emulate": ("emulate", "fake-device"),
     "hil.commands.dry_run": ("dry-run",),
     "hil.commands.run": ("run",),
     "hil.commands.probe": ("probe",),

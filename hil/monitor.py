@@ -1,7 +1,7 @@
 """A model-based plausibility monitor that detects a stuck sensor and names it.
 
 A stuck sensor keeps reporting the value it had when it stuck (the bridge has no status bit
-for it, ``drivers/fake.py``'s ``stuck`` switch models it). Neither a frozen count nor the
+for it, ``trms_link/fake.py``'s ``stuck`` switch models it). Neither a frozen count nor the
 estimator's disturbance estimate is evidence on its own: a regulated beam can sit inside one
 encoder count for 20 s and more (docs/monitor.md), and the estimator explains a missing
 motion away as a disturbance. What a stuck sensor cannot fake is the *motion that the other
@@ -39,7 +39,7 @@ from hil.plant import NO_DISTURBANCE, TrmsParams, make_rhs
 __all__ = ["MonitorSettings", "MonitorState", "PlausibilityMonitor", "SENSOR_NAMES"]
 
 SENSOR_NAMES = ("enc_yaw", "enc_pitch", "tacho_tail", "tacho_main")
-"""The sensors in the order of a sample (and of ``si``), as ``drivers.fake.SENSORS``."""
+"""The sensors in the order of a sample (and of ``si``), as ``trms_link.fake.SENSORS``."""
 
 
 @dataclass(frozen=True)

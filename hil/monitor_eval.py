@@ -3,7 +3,7 @@ run loop: the plant port, an optional stuck sensor, the control pipeline, the mo
 
 The tick sequence is ``hil.simulate``'s (and a device's, ``docs/protocol.md``): at tick ``k``
 the plant is read, a stuck sensor's count is replaced by the one it had at the first tick at
-or after ``stuck_at_s`` (as ``drivers/fake.py`` does it), the pipeline computes the command
+or after ``stuck_at_s`` (as ``trms_link/fake.py`` does it), the pipeline computes the command
 answering sample ``k``, the monitor folds in the sample, and the plant advances one tick with
 the command that answered sample ``k - 1``. The true plant may have other parameters than the
 config the controller, the estimator and the monitor are built from (:func:`perturbed_params`).

@@ -1,6 +1,6 @@
 """What the rig measures: quadrature encoders on yaw and pitch, tachos on the rotors.
 
-Raw values are integers, as on the wire (``drivers.codec``): encoder counts (int32) and tacho
+Raw values are integers, as on the wire (``trms_link.codec``): encoder counts (int32) and tacho
 counts (int16). ``SensorModel.read`` turns a true plant state into counts, with the tacho
 noise drawn from one seeded generator; ``hil.rig.RigMap.to_si`` turns counts back into SI
 units on the host side. Commands travel as int16 millivolts: ``volts_to_mv`` / ``mv_to_volts`` are

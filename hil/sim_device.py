@@ -1,6 +1,6 @@
 """The TRMS plant as a device would see it: counts out, volts in, one tick at a time.
 
-``TrmsPlantPort`` implements ``drivers.device.PlantPort``: the in-process simulation and the
+``TrmsPlantPort`` implements ``trms_link.device.PlantPort``: the in-process simulation and the
 emulator device both drive the plant through it, which is what makes their samples identical
 for the same config and seed.
 """

@@ -18,12 +18,12 @@ import warnings
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
-from drivers.codec import TO_HOST, Deframer, DeviceState, Sample, Status
 from hil.cli import main
 from hil.config import load_config
 from hil.recording import open_recording
 from hil.runtime.backends import open_backend
 from hil.runtime.runner import Runner, RunResult
+from trms_link.codec import TO_HOST, Deframer, DeviceState, Sample, Status
 
 ROOT = Path(__file__).resolve().parents[1]
 SIM1 = str(ROOT / "configs" / "paper_sim1.yaml")

@@ -12,8 +12,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from drivers import codec
-from drivers.codec import (
+from trms_link import codec
+from trms_link.codec import (
     SCHEMA_HASH,
     SCHEMA_TEXT,
     SPECS,

@@ -9,7 +9,7 @@ import time
 from hypothesis import given
 from hypothesis import strategies as st
 
-from drivers.codec import (
+from trms_link.codec import (
     MAX_ENCODED,
     SPECS,
     Deframer,
@@ -18,7 +18,7 @@ from drivers.codec import (
     encode_frame,
     encode_sample,
 )
-from drivers.host import HostSession, LinkState
+from trms_link.host import HostSession, LinkState
 
 RANGES = {"u8": (0, 2**8 - 1), "u16": (0, 2**16 - 1), "u32": (0, 2**32 - 1),
           "u64": (0, 2**64 - 1), "i16": (-(2**15), 2**15 - 1), "i32": (-(2**31), 2**31 - 1)}

@@ -7,7 +7,7 @@ import random
 
 import pytest
 
-from drivers.codec import (
+from trms_link.codec import (
     ARM_CLEAR_FAULTS,
     SCHEMA_HASH,
     TO_HOST,
@@ -36,8 +36,8 @@ from drivers.codec import (
     encode,
     encode_frame,
 )
-from drivers.device import DeviceCore
-from drivers.integrator_plant import IntegratorPlant
+from trms_link.device import DeviceCore
+from trms_link.integrator_plant import IntegratorPlant
 
 S = 0x5E55_1011
 

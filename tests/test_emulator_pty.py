@@ -16,10 +16,10 @@ from pathlib import Path
 import pytest
 import serial
 
-from drivers.codec import TO_HOST, Deframer, Sample, Status, encode_sample
-from drivers.emulator import PtyLink
-from drivers.host import HostSession, LinkState
 from hil.cli import main
+from trms_link.codec import TO_HOST, Deframer, Sample, Status, encode_sample
+from trms_link.emulator import PtyLink
+from trms_link.host import HostSession, LinkState
 
 ROOT = Path(__file__).resolve().parents[1]
 TIMEOUT_S = 10.0

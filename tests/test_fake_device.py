@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from drivers.codec import (
+from trms_link.codec import (
     TO_HOST,
     Deframer,
     DeviceState,
@@ -15,9 +15,9 @@ from drivers.codec import (
     Sample,
     Status,
 )
-from drivers.fake import FakeDevice, Faults, parse_faults
-from drivers.host import HostSession, LinkState
-from drivers.integrator_plant import IntegratorPlant
+from trms_link.fake import FakeDevice, Faults, parse_faults
+from trms_link.host import HostSession, LinkState
+from trms_link.integrator_plant import IntegratorPlant
 
 S = 0xFA4E
 TICKS = 2000

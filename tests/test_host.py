@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from drivers.codec import (
+from trms_link.codec import (
     SCHEMA_HASH,
     ErrorCode,
     Identify,
@@ -15,9 +15,9 @@ from drivers.codec import (
     encode,
     encode_sample,
 )
-from drivers.device import DeviceCore
-from drivers.host import HostSession, LinkState
-from drivers.integrator_plant import IntegratorPlant
+from trms_link.device import DeviceCore
+from trms_link.host import HostSession, LinkState
+from trms_link.integrator_plant import IntegratorPlant
 
 S = 0xC0FFEE
 

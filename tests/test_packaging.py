@@ -22,7 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def _packages_in_tree() -> set[str]:
     found = set()
-    for top in ("hil", "drivers"):
+    for top in ("hil", "trms_link"):
         for folder, _, files in os.walk(ROOT / top, followlinks=True):  # hil/configs: a link
             if "__init__.py" in files:
                 found.add(".".join(Path(folder).relative_to(ROOT).parts))

@@ -9,11 +9,11 @@ import math
 import pytest
 from runtime_support import ROOT, cli, sets
 
-from drivers.codec import TO_DEVICE, Arm, Configure, Deframer, DeviceState
 from hil.config import load_config
 from hil.errors import RunError
 from hil.runtime.backends import open_backend
 from hil.runtime.probe import Probe, judge
+from trms_link.codec import TO_DEVICE, Arm, Configure, Deframer, DeviceState
 
 EXP1 = str(ROOT / "configs" / "paper_exp1.yaml")
 CHANNELS = ("enc_yaw", "enc_pitch", "tacho_tail", "tacho_main", "out_tail", "out_main")

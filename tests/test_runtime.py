@@ -350,10 +350,10 @@ def test_a_device_clock_slip_is_counted_apart_from_missed_ticks():
     not as ticks it missed."""
     import time as _time
 
-    from drivers.device import DeviceCore
     from hil.runtime.runner import Runner
     from hil.runtime.transport import DeviceTransport
     from hil.sim_device import TrmsPlantPort
+    from trms_link.device import DeviceCore
 
     cfg = load_config(SIM1, ["scenario.duration_s=0.3", "runtime.watchdog_ms=100",
                              "runtime.rt_priority=0", "runtime.lock_memory=false"])

@@ -21,12 +21,12 @@ from runtime_support import (
     sets,
 )
 
-from drivers.codec import TO_DEVICE, Arm, Command, Deframer, Disarm, encode, encode_frame
 from hil.config import load_config
 from hil.runtime import runner as runner_module
 from hil.runtime.backends import open_backend
 from hil.runtime.runner import Interrupted, Runner
 from hil.runtime.transport import LinkLost
+from trms_link.codec import TO_DEVICE, Arm, Command, Deframer, Disarm, encode, encode_frame
 
 
 def _tap_writes(run: InProcessRun) -> list:

@@ -29,9 +29,9 @@ from runtime_support import (
     sets,
 )
 
-from drivers.codec import DeviceState, Fault, Nack, Sample, Status
 from hil.runtime import runner as runner_module
 from hil.runtime.transport import LinkLost
+from trms_link.codec import DeviceState, Fault, Nack, Sample, Status
 
 
 def _no_draw_below(p: float, seed: int = 0, frames: int = 30) -> None:
@@ -329,7 +329,7 @@ def test_a_lost_reply_to_arm_or_disarm_is_asked_again(lost):
     """protocol.md: a lost reply leaves its request unanswered, so the host asks again. The
     device's answer to the first ARM (or DISARM) is lost here; the run must still arm (and
     the safe stop still be acknowledged)."""
-    from drivers.codec import TO_HOST, Ack, Deframer, MsgType
+    from trms_link.codec import TO_HOST, Ack, Deframer, MsgType
 
     run = InProcessRun("inproc://emulator?mode=free-run", [*WATCHDOG_SLACK], duration_s=0.3)
     receive = run.device.receive

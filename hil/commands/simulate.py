@@ -18,7 +18,7 @@ from hil.report import RunMetrics
 from hil.simulate import simulate
 from hil.tick_topics import TickLogger, open_run_recording
 
-_ARMED = 0x2  # drivers.codec.Status.ARMED: an in-process plant is armed from tick 0
+_ARMED = 0x2  # trms_link.codec.Status.ARMED: an in-process plant is armed from tick 0
 
 
 def add_parser(sub) -> None:

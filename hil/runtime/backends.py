@@ -178,8 +178,8 @@ def open_backend(url: str, cfg: Config) -> Backend:
         return _emulator_backend(url, start_emulator(cfg.source, cfg.overrides, lockstep),
                                  lockstep)
     if parts.scheme == "inproc":
-        from drivers.device import DeviceCore
         from hil.sim_device import TrmsPlantPort
+        from trms_link.device import DeviceCore
 
         lockstep = _mode(query, url)
         plant = TrmsPlantPort.from_config(cfg)
@@ -188,7 +188,7 @@ def open_backend(url: str, cfg: Config) -> Backend:
         if parts.netloc == "emulator":
             device = DeviceCore(plant, **options)
         elif parts.netloc == "fake":
-            from drivers.fake import FakeDevice, parse_faults
+            from trms_link.fake import FakeDevice, parse_faults
 
             try:
                 faults = parse_faults([f"{k}={v}" for k, v in query.items()])

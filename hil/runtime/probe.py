@@ -22,13 +22,13 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from drivers.codec import Sample, Status
-from drivers.host import LinkState
 from hil import build
 from hil.config import Config
 from hil.errors import RunError
 from hil.runtime.session import DeviceSession, fault_text
 from hil.runtime.transport import LinkLost
+from trms_link.codec import Sample, Status
+from trms_link.host import LinkState
 
 __all__ = ["Probe", "judge", "status_names", "model_response"]
 

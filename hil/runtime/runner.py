@@ -32,8 +32,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from drivers.codec import Sample, Status, seq_diff
-from drivers.host import LinkState
 from hil import build
 from hil.config import Config
 from hil.errors import RunError
@@ -44,6 +42,8 @@ from hil.runtime.session import DeviceSession, fault_text
 from hil.runtime.transport import LinkLost
 from hil.safety import SafetyLimits
 from hil.sensors import mv_to_volts
+from trms_link.codec import Sample, Status, seq_diff
+from trms_link.host import LinkState
 
 __all__ = ["Runner", "RunResult", "Interrupted", "BLOCK_TICKS"]
 

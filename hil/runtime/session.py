@@ -1,6 +1,6 @@
 """A session with a device over a transport: handshake, configure, arm, and the safe stop.
 
-:class:`DeviceSession` drives the sans-I/O :class:`drivers.host.HostSession` over a byte
+:class:`DeviceSession` drives the sans-I/O :class:`trms_link.host.HostSession` over a byte
 transport: it writes the requests, feeds what it reads, resends a request whose reply was lost
 (protocol.md §13), and raises :class:`~hil.errors.RunError` (or
 :class:`~hil.runtime.transport.LinkLost`) with the device's reason when the session is refused,
@@ -13,10 +13,10 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 
-from drivers.codec import Ack, ConfigReport, Mode
-from drivers.host import HostSession, LinkState
 from hil.errors import RunError
 from hil.runtime.transport import LinkLost
+from trms_link.codec import Ack, ConfigReport, Mode
+from trms_link.host import HostSession, LinkState
 
 __all__ = ["DeviceSession", "fault_text"]
 
@@ -209,7 +209,7 @@ class DeviceSession:
 
 def fault_text(s: HostSession, status: int | None = None) -> str:
     """What a latched fault is, from the status bits (the last sample's by default)."""
-    from drivers.codec import Status
+    from trms_link.codec import Status
 
     bits = []
     st = status if status is not None else (s.last_sample.status if s.last_sample else 0)

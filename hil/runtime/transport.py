@@ -6,7 +6,7 @@ A transport moves bytes and knows nothing of frames: ``write(data)``, ``read(tim
 - ``SerialTransport``: any pyserial port or URL (``/dev/ttyUSB0``, a pty path,
   ``socket://127.0.0.1:PORT``, ``loop://``). Reads wait in ``select`` on the port's file
   descriptor, so the loop sleeps until the device's sample arrives.
-- ``DeviceTransport``: a sans-I/O ``drivers.device.DeviceCore`` (the emulator core or the
+- ``DeviceTransport``: a sans-I/O ``trms_link.device.DeviceCore`` (the emulator core or the
   fake device) in this process, on a *virtual* clock (lockstep: time jumps to the device's
   next deadline, nothing sleeps) or the *wall* clock (monotonic, the device ticks in real time).
 
@@ -172,7 +172,7 @@ class DeviceTransport:
 
     Parameters
     ----------
-    device : drivers.device.DeviceCore
+    device : trms_link.device.DeviceCore
         Any object with ``boot(now_us)``, ``receive(data, now_us)``, ``poll(now_us)`` and
         ``next_deadline_us()`` (the emulator core, the fake device).
     virtual : bool

@@ -2,7 +2,7 @@
 
 :class:`DeviceCore` is what ``docs/protocol.md`` specifies for the DAQ bridge, around any
 object with the :class:`PlantPort` interface. It does no I/O and reads no clock: a transport
-(``drivers.emulator``), the fake device (``drivers.fake``) or a test feeds it received bytes
+(``trms_link.emulator``), the fake device (``trms_link.fake``) or a test feeds it received bytes
 and the current time in µs, and writes out the bytes it returns.
 
 At tick k the device (1) checks the watchdog, (2) makes the latest valid command the output in
@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from typing import Protocol
 
-from drivers.codec import (
+from trms_link.codec import (
     ARM_CLEAR_FAULTS,
     PROTOCOL_MAJOR,
     PROTOCOL_MINOR,
@@ -277,7 +277,7 @@ class DeviceCore:
 
     @property
     def faults(self) -> int:
-        """Latched :class:`~drivers.codec.Fault` bits."""
+        """Latched :class:`~trms_link.codec.Fault` bits."""
         return self._faults
 
     @property

@@ -2,7 +2,7 @@
 
 ``hil emulate [--pty | --tcp PORT] [--lockstep | --free-run] [CONFIG]`` serves the TRMS
 plant of CONFIG behind the device core; ``hil fake-device ... --fault NAME=VALUE`` serves the
-same core with fault-injection switches (``drivers.fake``). The first line on stdout is what a
+same core with fault-injection switches (``trms_link.fake``). The first line on stdout is what a
 host opens: the pty path, or the ``socket://127.0.0.1:PORT`` URL. Both run until SIGINT or
 SIGTERM and then close the port and exit 0.
 """
@@ -14,13 +14,13 @@ import os
 import signal
 import sys
 
-from drivers.device import DeviceCore, PlantPort
-from drivers.emulator import Endpoint, PtyLink, TcpLink, serve
-from drivers.fake import FakeDevice, parse_faults
-from drivers.integrator_plant import IntegratorPlant
 from hil.commands.common import add_config_args
 from hil.errors import UsageError
-from hil.runtime.rt import cpu_latency_setting, realtime
+from hil.runtime.rt import cpu_latency_setting, realtime, set_timer_slack_ns
+from trms_link.device import DeviceCore, PlantPort
+from trms_link.emulator import Endpoint, PtyLink, TcpLink, serve
+from trms_link.fake import FakeDevice, parse_faults
+from trms_link.integrator_plant import IntegratorPlant
 
 __all__ = ["add_parser", "run"]
 
@@ -154,6 +154,7 @@ def run(args) -> int:
             # into each tick. Where they poll, sleeping is as quick and leaves the CPU to the
             # kernel worker that carries the pty's bytes.
             polls = scheduling.idle_polls
+            set_timer_slack_ns(1)  # wake at each tick deadline, not up to 50 µs after it
             serve(device, link, stop_r,
                   spin_s=LOCKSTEP_SPIN_S if args.lockstep and pty and not polls else 0.0,
                   deadline_spin_us=0 if args.lockstep or not pty else

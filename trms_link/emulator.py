@@ -23,7 +23,7 @@ __all__ = ["Endpoint", "PtyLink", "TcpLink", "serve", "monotonic_us"]
 
 
 class Endpoint(Protocol):
-    """The sans-I/O device interface (:class:`~drivers.device.DeviceCore`, the fake)."""
+    """The sans-I/O device interface (:class:`~trms_link.device.DeviceCore`, the fake)."""
 
     def boot(self, now_us: int) -> bytes:
         """Power on; bytes to send."""
@@ -223,9 +223,6 @@ def serve(device: Endpoint, link: _Link, stop_fd: int,
         sleeping until it: a free-run emulator then ticks on time instead of one wake-up of a
         possibly halted virtual CPU later (hundreds of µs on a VM); 0: sleep to the deadline.
     """
-    from hil.runtime.rt import set_timer_slack_ns
-
-    set_timer_slack_ns(1)  # wake at the tick deadline, not up to 50 µs after it
     link.write(device.boot(clock()))
     spin = spin_s > 0 and len(link.fds()) == 1
     while True:

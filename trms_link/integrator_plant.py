@@ -17,7 +17,7 @@ class IntegratorPlant:
 
     ``yaw'' = gain * u_tail``, ``pitch'' = gain * u_main``, integrated exactly for an input held
     over one tick; each rotor speed follows its voltage at once, ``omega = rotor_gain * u``.
-    Implements :class:`drivers.device.PlantPort`.
+    Implements :class:`trms_link.device.PlantPort`.
 
     Parameters
     ----------

@@ -1,6 +1,6 @@
 """The fake device: the device core with fault-injection switches, for tests and for people.
 
-:class:`FakeDevice` has the same sans-I/O interface as :class:`drivers.device.DeviceCore`
+:class:`FakeDevice` has the same sans-I/O interface as :class:`trms_link.device.DeviceCore`
 (``boot``, ``receive``, ``poll``, ``next_deadline_us``), so it runs in-process in tests or
 behind a pty/TCP transport (``hil fake-device --pty --fault corrupt=0.05``). The switches in
 :class:`Faults` shape what the device sends (corrupt, drop, duplicate, delay, reorder, garbage
@@ -16,8 +16,8 @@ import random
 from collections import Counter
 from dataclasses import dataclass, fields, replace
 
-from drivers.codec import PROTOCOL_MAJOR, SCHEMA_HASH, ResetCause
-from drivers.device import DeviceCore, PlantPort
+from trms_link.codec import PROTOCOL_MAJOR, SCHEMA_HASH, ResetCause
+from trms_link.device import DeviceCore, PlantPort
 
 __all__ = ["Faults", "FakeDevice", "SENSORS", "OUTPUTS", "CHANNELS", "parse_faults"]
 
@@ -200,7 +200,7 @@ class _FaultyPlant:
 
 
 class FakeDevice:
-    """A :class:`~drivers.device.DeviceCore` whose link and sensors misbehave on purpose.
+    """A :class:`~trms_link.device.DeviceCore` whose link and sensors misbehave on purpose.
 
     Parameters
     ----------
@@ -210,7 +210,7 @@ class FakeDevice:
         The switches; the attribute ``faults`` may be changed at any time, except ``version``
         and ``schema``, which are read here.
     **core_options
-        Passed to :class:`~drivers.device.DeviceCore` (``lockstep``, tick period bounds...).
+        Passed to :class:`~trms_link.device.DeviceCore` (``lockstep``, tick period bounds...).
 
     Attributes
     ----------

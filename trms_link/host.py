@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from enum import Enum
 
-from drivers.codec import (
+from trms_link.codec import (
     ARM_CLEAR_FAULTS,
     PROTOCOL_MAJOR,
     PROTOCOL_MINOR,
