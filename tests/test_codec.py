@@ -12,7 +12,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from trms_link import codec
+from trms_link import codec, framing, messages
 from trms_link.codec import (
     SCHEMA_HASH,
     SCHEMA_TEXT,
@@ -170,7 +170,7 @@ def test_doc_message_tables_are_the_codec_table():
         expected, offset = [], 3
         for name, wire_type in zip(spec.cls._fields[1:], spec.field_types, strict=True):
             expected.append((str(offset), name, wire_type))
-            offset += struct.calcsize("<" + codec._WIRE_TYPES[wire_type])
+            offset += struct.calcsize("<" + messages._WIRE_TYPES[wire_type])
         assert rows == expected + ([(str(offset), "crc", "u32")] if expected else [])
     schema_block = re.search(r"```schema\n(.*?)```", DOC, re.S)
     assert schema_block and schema_block.group(1) == SCHEMA_TEXT
@@ -265,8 +265,8 @@ needs_c = pytest.mark.skipif(not codec.ACCELERATED, reason="cobs C extension not
 @needs_c
 @given(st.binary(max_size=codec.MAX_FRAME - 4))
 def test_c_and_python_framing_write_the_same_bytes(body):
-    assert codec._wire_c(body) == codec._wire_py(body)
-    assert codec._wire_py(body) == cobs_reference(body + struct.pack("<I", zlib.crc32(body))) \
+    assert framing._wire_c(body) == framing._wire_py(body)
+    assert framing._wire_py(body) == cobs_reference(body + struct.pack("<I", zlib.crc32(body))) \
         + b"\0"
 
 
@@ -286,14 +286,14 @@ def _unstuff_or_none(unstuff, data):
       .map(lambda t: t[0][:t[1] % len(t[0])] + bytes((t[2],)) + t[0][t[1] % len(t[0]) + 1:]),
 ))
 def test_c_and_python_unstuffing_agree_on_any_input(data):
-    assert _unstuff_or_none(codec._unstuff_py, data) == _unstuff_or_none(codec._unstuff, data)
-    assert _unstuff_or_none(codec._unstuff_py, data) == cobs_decode(data)
+    assert _unstuff_or_none(framing._unstuff_py, data) == _unstuff_or_none(codec._unstuff, data)
+    assert _unstuff_or_none(framing._unstuff_py, data) == cobs_decode(data)
 
 
 @pytest.fixture
 def pure_python_codec(monkeypatch):
-    monkeypatch.setattr(codec, "_wire", codec._wire_py)
-    monkeypatch.setattr(codec, "_unstuff", codec._unstuff_py)
+    monkeypatch.setattr(codec, "_wire", framing._wire_py)
+    monkeypatch.setattr(codec, "_unstuff", framing._unstuff_py)
     monkeypatch.setattr(codec, "_COBS_ERRORS", (ValueError,))
 
 
