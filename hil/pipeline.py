@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from hil import build
 from hil.config import Config
-from hil.sensors import volts_to_mv
+from hil.sensors import mv_to_volts, volts_to_mv
 
 __all__ = ["ControlPipeline"]
 
@@ -92,3 +92,11 @@ class ControlPipeline:
         self.controller.update(self.ctl_state)
         if not self.ideal:
             self.estimator.predict(self.est_state)
+
+    def trace_row(self, k: int, measured) -> tuple[float, ...]:
+        """This tick's row of a trace, in :data:`hil.report.TRACE_COLUMNS` order: time (s),
+        reference, ``measured`` angles (``measured[0]``, ``[1]``: the sample's, or the true
+        state's with ``sensors.ideal``; rad), requested input and command sent (V)."""
+        ref, req, mv = self.ref, self.ctl_state.u_requested, self.mv
+        return (k * self.Ts, ref[0], ref[1], measured[0], measured[1], req[0], req[1],
+                mv_to_volts(mv[0]), mv_to_volts(mv[1]))

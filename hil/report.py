@@ -13,8 +13,20 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["RunTrace", "RunMetrics", "LatencyHistogram", "make_report", "parse_window",
-           "format_report"]
+__all__ = ["TRACE_COLUMNS", "RunTrace", "RunMetrics", "LatencyHistogram", "make_report",
+           "parse_window", "format_report"]
+
+
+TRACE_COLUMNS = ("t", "ref_yaw", "ref_pitch", "meas_yaw", "meas_pitch", "u_req_tail",
+                 "u_req_main", "u_cmd_tail", "u_cmd_main")
+"""The columns of a trace row (s, rad, rad, rad, rad, V, V, V, V): time, the reference, the
+measured angles, the controller's requested input and the command sent. A row is built in one
+place, :meth:`hil.pipeline.ControlPipeline.trace_row`; the slices below read it by name."""
+_T = TRACE_COLUMNS.index("t")
+_REF = slice(TRACE_COLUMNS.index("ref_yaw"), TRACE_COLUMNS.index("ref_pitch") + 1)
+_MEAS = slice(TRACE_COLUMNS.index("meas_yaw"), TRACE_COLUMNS.index("meas_pitch") + 1)
+_U_REQ = slice(TRACE_COLUMNS.index("u_req_tail"), TRACE_COLUMNS.index("u_req_main") + 1)
+_U_CMD = slice(TRACE_COLUMNS.index("u_cmd_tail"), TRACE_COLUMNS.index("u_cmd_main") + 1)
 
 
 @dataclass
@@ -26,32 +38,32 @@ class RunTrace:
     """
 
     rate_hz: float
-    rows: np.ndarray      # (ticks, 9): t, ref (2), meas (2), u_req (2), u_cmd (2)
+    rows: np.ndarray      # (ticks, 9): the TRACE_COLUMNS
     n: int = 0
 
     @classmethod
     def allocate(cls, ticks: int, rate_hz: float) -> RunTrace:
-        return cls(rate_hz, np.zeros((ticks, 9)))
+        return cls(rate_hz, np.zeros((ticks, len(TRACE_COLUMNS))))
 
     @property
     def t(self) -> np.ndarray:
-        return self.rows[:, 0]
+        return self.rows[:, _T]
 
     @property
     def ref(self) -> np.ndarray:      # rad
-        return self.rows[:, 1:3]
+        return self.rows[:, _REF]
 
     @property
     def meas(self) -> np.ndarray:     # rad, measured angles
-        return self.rows[:, 3:5]
+        return self.rows[:, _MEAS]
 
     @property
     def u_req(self) -> np.ndarray:    # V, controller output before saturation
-        return self.rows[:, 5:7]
+        return self.rows[:, _U_REQ]
 
     @property
     def u_cmd(self) -> np.ndarray:    # V, command sent (saturated, mV-quantised)
-        return self.rows[:, 7:9]
+        return self.rows[:, _U_CMD]
 
 
 def parse_window(text: str) -> tuple[float, float]:
@@ -137,11 +149,11 @@ class RunMetrics:
         """Fold ``rows`` (an ``(n, 9)`` array, tick order) into the sums."""
         if not len(rows):
             return
-        err = np.degrees(rows[:, 1:3] - rows[:, 3:5])
-        sat = np.abs(rows[:, 5:7]) >= self.limit_v - 1e-12
-        u = rows[:, 7:9]
+        err = np.degrees(rows[:, _REF] - rows[:, _MEAS])
+        sat = np.abs(rows[:, _U_REQ]) >= self.limit_v - 1e-12
+        u = rows[:, _U_CMD]
         self._all.add(err, sat, u)
-        t = rows[:, 0]
+        t = rows[:, _T]
         for (lo, hi), sums in zip(self.windows, self._win):
             if t[0] >= hi or t[-1] < lo:
                 continue

@@ -39,8 +39,9 @@ class SafetyLimits:
     def guard(self, pipe) -> str | None:
         """Check a ``ControlPipeline`` tick before its command goes out; on a crossing,
         replace the command by 0 V (``pipe.mv``) and return the reason."""
-        si, xh = pipe.si, pipe.x_hat
-        reason = self.check(si[0], si[1], xh[2], xh[3])
+        yaw, pitch, _w_tail, _w_main = pipe.si  # measured: rad, rad, rotor speeds rad/s
+        _yaw, _pitch, yaw_rate, pitch_rate, _u_tail, _u_main = pipe.x_hat  # estimated (hil.plant)
+        reason = self.check(yaw, pitch, yaw_rate, pitch_rate)
         if reason is not None:
             pipe.mv = (0, 0)
         return reason

@@ -58,13 +58,10 @@ def simulate(cfg: Config, on_tick: Callable | None = None,
             pipe.tick(k, counts, mv_eff, plant.x if ideal else None)
             reason = limits.guard(pipe)  # before the command reaches the plant: 0 V then
             mv = pipe.mv
-            si, ref, ureq = pipe.si, pipe.ref, pipe.ctl_state.u_requested
-            m = plant.x if ideal else si
             if i == block:  # streaming: hand the full block over
                 metrics.add(rows)
                 i = 0
-            rows[i] = (k * Ts, ref[0], ref[1], m[0], m[1], ureq[0], ureq[1],
-                       mv_to_volts(mv[0]), mv_to_volts(mv[1]))
+            rows[i] = pipe.trace_row(k, plant.x if ideal else pipe.si)
             i += 1
             tr.n = i
             if on_tick is not None:
@@ -72,7 +69,7 @@ def simulate(cfg: Config, on_tick: Callable | None = None,
             if reason is None and not math.isfinite(sum(plant.x)):
                 reason = "the plant state is no longer finite (diverged)"
             if reason is None and monitor is not None and not ideal:
-                why = monitor.update(mon_st, k, si, pipe.u_eff, pipe.x_hat)
+                why = monitor.update(mon_st, k, pipe.si, pipe.u_eff, pipe.x_hat)
                 if why is not None:
                     reason = f"sensor fault: {why}"
             if reason is not None:

@@ -197,7 +197,8 @@ class TickLogger:
 
     def runner_hook(self, t_start_ns: int):
         """An ``on_tick`` for ``hil.runtime.runner.Runner`` that logs each device tick;
-        ``t_start_ns`` is the ``perf_counter_ns`` the host times are counted from."""
+        ``t_start_ns`` is the time on the run loop's clock (``hil.runtime.runner.clock_ns``) the
+        host times are counted from."""
         log = self.log
 
         def on_tick(k, pipe, sample, timing, counters):

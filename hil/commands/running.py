@@ -16,7 +16,7 @@ from hil.commands.common import print_report, stop_signals, windows_from_args
 from hil.config import Config
 from hil.errors import UsageError
 from hil.runtime.backends import Backend
-from hil.runtime.runner import Runner
+from hil.runtime.runner import Runner, clock_ns
 from hil.tick_topics import TickLogger, open_run_recording
 
 __all__ = ["execute"]
@@ -160,7 +160,7 @@ def execute(cfg: Config, url: str, open_backend: Callable[[], Backend], args,
     on_event = console.event
     if rec is not None:
         logger = TickLogger(rec, time.time_ns(), round(cfg.sample_time_s * 1e9))
-        on_tick = logger.runner_hook(time.perf_counter_ns())
+        on_tick = logger.runner_hook(clock_ns())
 
         def on_event(level, name, message):
             rec.event(time.time_ns(), _LEVELS.get(level, 2), name, message)

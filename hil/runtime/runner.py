@@ -36,16 +36,15 @@ from hil import build
 from hil.config import Config
 from hil.errors import RunError
 from hil.pipeline import ControlPipeline
-from hil.report import LatencyHistogram, RunMetrics
+from hil.report import TRACE_COLUMNS, LatencyHistogram, RunMetrics
 from hil.runtime.rt import cpu_latency_setting, quiet_gc, realtime, set_timer_slack_ns
 from hil.runtime.session import DeviceSession, fault_text
 from hil.runtime.transport import LinkLost
 from hil.safety import SafetyLimits
-from hil.sensors import mv_to_volts
 from trms_link.codec import Sample, Status, seq_diff
 from trms_link.host import LinkState
 
-__all__ = ["Runner", "RunResult", "Interrupted", "BLOCK_TICKS"]
+__all__ = ["Runner", "RunResult", "Interrupted", "BLOCK_TICKS", "clock_ns"]
 
 WAKE_MARGIN_S = 0.0003
 """A free-run host sleeps until this long before the next sample is due, then polls (s),
@@ -57,6 +56,11 @@ timing histograms: the loop's memory is this block, whatever the run's length.""
 
 CHECK_EVERY_S = 1.0
 """How often the loop checks the link's bad-frame rate, by the clock (s)."""
+CHECK_EVERY_NS = round(CHECK_EVERY_S * 1e9)
+
+clock_ns = time.monotonic_ns
+"""The loop's one clock (ns): arrival and compute times, the link timeout, the checks. The
+recording's host times (``TickLogger.runner_hook``) count from it too."""
 
 MAX_EVENTS = 10_000
 """Events kept in the result (the recording gets every one)."""
@@ -64,6 +68,7 @@ MAX_EVENTS = 10_000
 # Plain ints: an IntFlag operation costs a microsecond in the per-tick path.
 _ARMED, _FAULT, _STALE = int(Status.ARMED), int(Status.FAULT), int(Status.STALE)
 _SENSOR_RANGE = int(Status.SENSOR_RANGE)
+_ATTENTION = _STALE | _SENSOR_RANGE
 
 
 class Interrupted(RunError):
@@ -317,159 +322,203 @@ class Runner:
         res.compute_us.add(comp[:n])
 
     def _loop(self, ticks: int) -> None:
-        block = np.zeros((BLOCK_TICKS, 9))
+        block = np.zeros((BLOCK_TICKS, len(TRACE_COLUMNS)))
         late_blk, comp_blk = np.zeros(BLOCK_TICKS), np.zeros(BLOCK_TICKS)
-        self._bi = 0  # rows of the block filled (the fold of a run that ends takes them)
-        try:
-            self._ticks(ticks, block, late_blk, comp_blk)
-        finally:
-            self._fold(block, late_blk, comp_blk, self._bi)
-
-    def _ticks(self, ticks: int, block: np.ndarray, late_blk: np.ndarray,
-               comp_blk: np.ndarray) -> None:
-        s, tr, pipe, res, link = self.session, self.transport, self.pipe, self.result, self.link
-        feed, write, command = s.feed, tr.write, s.command
-        Ts = self.cfg.sample_time_s
-        clock, monotonic = time.perf_counter_ns, time.monotonic
-        guard = self.limits.guard
         monitor = self.monitor
-        plausible = monitor.update if monitor is not None else None
-        mon_st = monitor.initial_state() if monitor is not None else None
-        timeout = self.link_timeout_s
-        live = self.live
-        last_k = -1
-        last_seq = 0
-        min_offset = None
-        bi = 0
-        marks = [0, 0, 0, 0]  # frames, damaged, unknown at the last check; warned of unknown
-        next_check = monotonic() + CHECK_EVERY_S
-        last_rx = monotonic()
+        self._at = at = _Pass(clock_ns(), self.link_timeout_s, self.cfg.sample_time_s,
+                              monitor.initial_state() if monitor is not None else None)
+        try:
+            self._ticks(ticks, at, block, late_blk, comp_blk)
+        finally:
+            self._fold(block, late_blk, comp_blk, at.rows)
+
+    def _ticks(self, ticks: int, at: _Pass, block: np.ndarray, late_blk: np.ndarray,
+               comp_blk: np.ndarray) -> None:
+        """The loop: receive, number, command, then everything that can wait until the
+        command is out (timing, bookkeeping, the checks that end a run)."""
+        read, write, command = self.transport.read, self.transport.write, self.session.command
+        pipe, link, res, on_tick = self.pipe, self.link, self.result, self.on_tick
+        receive, number, account, book = self._receive, self._number, self._account, self._book
+        guard = self.limits.guard
+        plausible = self.monitor.update if self.monitor is not None else None
+        timeout_s = self.link_timeout_s
         lockstep = self._lockstep
-        period_ns = round(Ts * 1e9)
-        period_us = round(Ts * 1e6)
-        slip_us = period_us  # a device's ticks are exactly one period apart unless it slips
-        last_t_us = None
-        wake = None  # free-run: when the next sample is due, less a margin (s from now)
-        spin = self._spin_before_sample
-        heard = False  # bytes arrived since the last armed sample (for the timeout's message)
+        clock = clock_ns
         while True:
-            data = tr.read(timeout, wake)
+            data = read(timeout_s, at.wake)
             t_rx = clock()
-            sample = None
-            if data:
-                heard = True
-                msgs = feed(data)
-                state = s.state
-                if state is not LinkState.ARMED:
-                    if state is LinkState.FAULTED:
-                        raise RunError(f"device fault: {fault_text(s)}")
-                    if state is LinkState.LOST:
-                        raise LinkLost(f"device lost: {s.reason}")
-                for m in msgs:
-                    if type(m) is Sample:
-                        sample = m
-                if sample is not None and not sample.status & _ARMED:
-                    if sample.status & _FAULT:
-                        raise RunError(f"device fault: {fault_text(s, sample.status)}")
-                    if last_k >= 0:  # newer than an armed sample: the device disarmed
-                        raise RunError(
-                            f"lost arm: the device sent an unarmed sample (status "
-                            f"0x{sample.status:04x}, no fault bit) after {last_k + 1} armed "
-                            "ticks; it stopped driving the motors on its own (a reset of its "
-                            "output stage, a DISARM from elsewhere, or its firmware)")
-                    sample = None  # sent before the ARM took effect
-            now = monotonic()
-            if now >= next_check:
-                next_check = now + CHECK_EVERY_S
-                self._check_link(marks)
+            sample = receive(data, at) if data else None
+            if t_rx >= at.next_check_ns:
+                at.next_check_ns = t_rx + CHECK_EVERY_NS
+                self._check_link(at.marks)
             if sample is None:
                 # Checked on every pass: a stream of bytes without a valid armed sample (bad
                 # frames, other messages, unarmed samples) times out as silence does.
-                if now - last_rx > timeout:
-                    what = "armed sample" if heard else "sample"
-                    raise LinkLost(f"no {what} for {timeout * 1000:.0f} ms "
+                if t_rx - at.last_rx_ns > at.timeout_ns:
+                    what = "armed sample" if at.heard else "sample"
+                    raise LinkLost(f"no {what} for {timeout_s * 1000:.0f} ms "
                                    f"(runtime.link_timeout_ms): the link is lost")
                 continue
-            last_rx = now
-            heard = False
-            status = sample.status
-            if last_k < 0:
-                k = 0
-            else:
-                k = last_k + seq_diff(sample.seq, last_seq)
-                if k <= last_k:
-                    continue
-            last_seq = sample.seq
-            missed = (k - last_k - 1) if last_k >= 0 else 0
-            if missed:
-                res.missed_ticks += missed
-                if missed > self.max_lost:
-                    raise RunError(f"{missed} consecutive samples lost (limit "
-                                   f"runtime.max_consecutive_lost_samples = {self.max_lost})")
+            at.last_rx_ns = t_rx
+            at.heard = False
+            k = number(sample, at)
+            if k < 0:
+                continue  # not newer than the last sample
             if k >= ticks:
                 return
-            if status & _STALE:
-                res.stale_commands += 1
-            if status & _SENSOR_RANGE:
-                raise RunError(f"sensor out of range at t = {k * Ts:.3f} s (the device clamped "
-                               f"a reading: encoders {sample.enc_yaw}, {sample.enc_pitch}, "
-                               f"tachos {sample.tacho_tail}, {sample.tacho_main} counts)")
+            if sample.status & _ATTENTION:
+                self._check_status(sample, k)
             pipe.tick(k, (sample.enc_yaw, sample.enc_pitch, sample.tacho_tail,
                           sample.tacho_main), (sample.u_tail_mv, sample.u_main_mv),
                       advance=False)
             reason = guard(pipe)  # the soft limits before the write: 0 V on a crossing
-            mv = pipe.mv
-            write(command(sample.seq, mv[0], mv[1]))
+            mv_tail, mv_main = pipe.mv
+            write(command(sample.seq, mv_tail, mv_main))
             link.last_ref = sample.seq
             t_done = clock()
-            # While the device works: the controller's state advance and the estimator's
-            # prediction for the next sample (the same arithmetic as a plain tick).
+            # The command is out. While the device works: the controller's state advance and
+            # the estimator's prediction for the next sample (the arithmetic of a plain tick),
+            # then the timing, the bookkeeping and the checks that end a run.
             pipe.prepare()
-            # Lateness: arrival delay relative to the best one seen (device clock aligned).
-            # A lockstep device's clock is virtual: nothing can be late.
-            if lockstep:
-                late_ns = 0
-            else:
-                if not missed and last_t_us is not None and \
-                        sample.t_us - last_t_us > slip_us:
-                    # The device's clock slipped (an emulator scheduled late ticks once, late,
-                    # instead of bursting): its lateness, not the host's.
-                    res.device_slips += 1
-                    res.device_slip_us += sample.t_us - last_t_us - period_us
-                last_t_us = sample.t_us
-                offset = t_rx - sample.t_us * 1000
-                if min_offset is None or offset < min_offset:
-                    min_offset = offset
-                late_ns = offset - min_offset
-                # The next sample leaves the device one period after this one.
-                if spin:
-                    wake = (sample.t_us * 1000 + period_ns + min_offset - clock()) / 1e9 \
-                        - WAKE_MARGIN_S
-            si, ref, ureq = pipe.si, pipe.ref, pipe.ctl_state.u_requested
-            block[bi] = (k * Ts, ref[0], ref[1], si[0], si[1], ureq[0], ureq[1],
-                         mv_to_volts(mv[0]), mv_to_volts(mv[1]))
-            late_us = late_ns / 1000.0
-            late_blk[bi] = late_us
-            comp_blk[bi] = (t_done - t_rx) / 1000.0
-            bi += 1
-            self._bi = bi
-            last_k = k
-            res.ticks = k + 1
-            live[0], live[1], live[2] = k, ref[0] - si[0], ref[1] - si[1]
-            if late_us > live[3]:
-                live[3] = late_us
-            if self.on_tick is not None:
-                c = s.counters
-                self.on_tick(k, pipe, sample, (t_rx, t_done - t_rx, late_ns, res.missed_ticks,
-                                               res.stale_commands),
-                             (c.frames, c.damaged, s.samples_lost))
+            late_ns = 0 if lockstep else account(sample, t_rx, at)
+            book(k, at, block, late_blk, comp_blk, late_ns, t_done - t_rx)
+            if on_tick is not None:
+                c = self.session.counters
+                on_tick(k, pipe, sample, (t_rx, t_done - t_rx, late_ns, res.missed_ticks,
+                                          res.stale_commands),
+                        (c.frames, c.damaged, self.session.samples_lost))
             if reason is not None:
-                raise RunError(f"limit exceeded at t = {k * Ts:.3f} s: {reason}; this tick "
-                               "commanded 0 V")
-            if plausible is not None:  # off the round trip: this tick's command is out
-                why = plausible(mon_st, k, pipe.si, pipe.u_eff, pipe.x_hat, missed + 1)
+                raise RunError(f"limit exceeded at t = {k * pipe.Ts:.3f} s: {reason}; this "
+                               "tick commanded 0 V")
+            if plausible is not None:
+                why = plausible(at.monitor, k, pipe.si, pipe.u_eff, pipe.x_hat, at.missed + 1)
                 if why is not None:
-                    raise RunError(f"sensor fault at t = {k * Ts:.3f} s: {why}")
-            if bi == BLOCK_TICKS:  # after the command: the fold is off the round trip
-                self._fold(block, late_blk, comp_blk, bi)
-                self._bi = bi = 0
+                    raise RunError(f"sensor fault at t = {k * pipe.Ts:.3f} s: {why}")
+
+    # --- the steps of a tick ---------------------------------------------------------------
+
+    def _receive(self, data: bytes, at: _Pass) -> Sample | None:
+        """Deframe ``data``; the newest armed sample in it, or ``None``. Raises on a fault,
+        a lost link or a device that disarmed on its own."""
+        at.heard = True
+        s = self.session
+        msgs = s.feed(data)
+        state = s.state
+        if state is not LinkState.ARMED:
+            if state is LinkState.FAULTED:
+                raise RunError(f"device fault: {fault_text(s)}")
+            if state is LinkState.LOST:
+                raise LinkLost(f"device lost: {s.reason}")
+        sample = None
+        for m in msgs:
+            if type(m) is Sample:
+                sample = m
+        if sample is None or sample.status & _ARMED:
+            return sample
+        if sample.status & _FAULT:
+            raise RunError(f"device fault: {fault_text(s, sample.status)}")
+        if at.last_k >= 0:  # newer than an armed sample: the device disarmed
+            raise RunError(
+                f"lost arm: the device sent an unarmed sample (status 0x{sample.status:04x}, "
+                f"no fault bit) after {at.last_k + 1} armed ticks; it stopped driving the "
+                "motors on its own (a reset of its output stage, a DISARM from elsewhere, or "
+                "its firmware)")
+        return None  # sent before the ARM took effect
+
+    def _number(self, sample: Sample, at: _Pass) -> int:
+        """The tick of ``sample`` (the first armed sample is tick 0; the sequence numbers
+        count on from there), or -1 for one not newer than the last. Ticks skipped on the way
+        are counted as missed (``at.missed``); too many in a row end the run."""
+        last_k = at.last_k
+        if last_k < 0:
+            k = 0
+        else:
+            k = last_k + seq_diff(sample.seq, at.last_seq)
+            if k <= last_k:
+                return -1
+        at.last_seq = sample.seq
+        at.missed = missed = (k - last_k - 1) if last_k >= 0 else 0
+        if missed:
+            self.result.missed_ticks += missed
+            if missed > self.max_lost:
+                raise RunError(f"{missed} consecutive samples lost (limit "
+                               f"runtime.max_consecutive_lost_samples = {self.max_lost})")
+        return k
+
+    def _check_status(self, sample: Sample, k: int) -> None:
+        """The sample's status bits that need attention: a stale command is counted, a
+        clamped reading ends the run before it is used."""
+        status = sample.status
+        if status & _STALE:
+            self.result.stale_commands += 1
+        if status & _SENSOR_RANGE:
+            raise RunError(f"sensor out of range at t = {k * self.pipe.Ts:.3f} s (the device "
+                           f"clamped a reading: encoders {sample.enc_yaw}, {sample.enc_pitch}, "
+                           f"tachos {sample.tacho_tail}, {sample.tacho_main} counts)")
+
+    def _account(self, sample: Sample, t_rx: int, at: _Pass) -> int:
+        """This sample's lateness (ns): its arrival delay relative to the best one seen,
+        the device's clock aligned. Counts the device's own clock slips, and sets when the
+        next sample is due (``at.wake``). Not for a lockstep device: its clock is virtual, so
+        nothing is late."""
+        res = self.result
+        t_us = sample.t_us
+        if not at.missed and at.last_t_us is not None and t_us - at.last_t_us > at.period_us:
+            # The device's clock slipped (an emulator scheduled late ticks once, late,
+            # instead of bursting): its lateness, not the host's.
+            res.device_slips += 1
+            res.device_slip_us += t_us - at.last_t_us - at.period_us
+        at.last_t_us = t_us
+        offset = t_rx - t_us * 1000
+        if at.min_offset is None or offset < at.min_offset:
+            at.min_offset = offset
+        if self._spin_before_sample:  # the next sample leaves the device a period after this
+            at.wake = (t_us * 1000 + at.period_ns + at.min_offset - clock_ns()) / 1e9 \
+                - WAKE_MARGIN_S
+        return offset - at.min_offset
+
+    def _book(self, k: int, at: _Pass, block: np.ndarray, late_blk: np.ndarray,
+              comp_blk: np.ndarray, late_ns: int, compute_ns: int) -> None:
+        """The tick's row of the block (the report's metrics and timing), the progress line's
+        numbers, how far the run got; a full block is folded into the run's metrics."""
+        pipe, live = self.pipe, self.live
+        i = at.rows
+        block[i] = pipe.trace_row(k, pipe.si)
+        late_us = late_ns / 1000.0
+        late_blk[i] = late_us
+        comp_blk[i] = compute_ns / 1000.0
+        at.rows = i + 1
+        at.last_k = k
+        self.result.ticks = k + 1
+        ref, si = pipe.ref, pipe.si
+        live[0], live[1], live[2] = k, ref[0] - si[0], ref[1] - si[1]
+        if late_us > live[3]:
+            live[3] = late_us
+        if i + 1 == BLOCK_TICKS:
+            self._fold(block, late_blk, comp_blk, BLOCK_TICKS)
+            at.rows = 0
+
+
+class _Pass:
+    """What the loop carries from one tick to the next, in one record."""
+
+    __slots__ = ("last_k", "last_seq", "missed", "rows", "last_rx_ns", "timeout_ns", "heard",
+                 "next_check_ns", "marks", "min_offset", "last_t_us", "wake", "period_ns",
+                 "period_us", "monitor")
+
+    def __init__(self, now_ns: int, timeout_s: float, period_s: float, monitor_state):
+        self.last_k = -1           # the last tick answered (-1: none yet)
+        self.last_seq = 0          # its sample's sequence number
+        self.missed = 0            # ticks skipped before this one
+        self.rows = 0              # rows of the block filled (a run that ends folds them)
+        self.last_rx_ns = now_ns   # when the last armed sample arrived (the link timeout)
+        self.timeout_ns = round(timeout_s * 1e9)
+        self.heard = False         # bytes since the last armed sample (the timeout's message)
+        self.next_check_ns = now_ns + CHECK_EVERY_NS
+        self.marks = [0, 0, 0, 0]  # frames, damaged, unknown at the last check; warned once
+        self.min_offset: int | None = None  # the best arrival offset seen (ns)
+        self.last_t_us: int | None = None   # the last sample's device time
+        self.wake: float | None = None      # free-run: when the next sample is due (s)
+        self.period_ns = round(period_s * 1e9)  # a device's ticks are this far apart
+        self.period_us = round(period_s * 1e6)  # unless its clock slips
+        self.monitor = monitor_state  # the stuck-sensor monitor's state, or None
