@@ -26,6 +26,7 @@ COMMAND_MODULES = {
     "hil.commands.replay": ("replay",),
     "hil.commands.report": ("report",),
     "hil.commands.recover": ("recover",),
+    "hil.commands.export_plant": ("export-plant",),
 }
 """Command modules and the sub-commands each adds (a test checks the names)."""
 
