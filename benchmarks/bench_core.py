@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 
-from hil.config import load_config
+from hil.build import load_config
 from hil.pipeline import ControlPipeline
 from hil.simulate import simulate
 

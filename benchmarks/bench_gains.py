@@ -10,7 +10,7 @@ torques that limits gamma and mu; this measures where it is for the default pres
 
 from __future__ import annotations
 
-from hil.config import load_config
+from hil.build import load_config
 from hil.errors import RunError
 from hil.report import make_report
 from hil.simulate import simulate

@@ -42,7 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from hil import build
-from hil.config import load_config
+from hil.build import load_config
 from hil.monitor import SENSOR_NAMES
 from hil.monitor_eval import BOUND_DEG, BOUND_FS, perturbed_params, run_case
 

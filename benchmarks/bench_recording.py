@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hil.config import load_config
+from hil.build import load_config
 from hil.recording import open_recording
 from hil.runtime.backends import open_backend
 from hil.runtime.runner import Runner

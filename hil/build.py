@@ -1,24 +1,89 @@
-"""Build the runtime objects of a run from a validated ``Config``: plant parameters, the
-controller, the estimator, the sensor model, the reference and the disturbance schedule.
-The one place where config keys meet constructors."""
+"""The construction layer: a scenario loaded with every check, and the runtime objects of a
+run built from it (plant parameters, the controller, the estimator, the sensor model, the
+reference and the disturbance schedule). The one place where config keys meet constructors.
+
+``load_config`` is the loader every command, the replay, the probe, the emulator, the tests
+and the benchmarks call: the schema layer's ``hil.config.resolve_config`` (each key on its
+own), then :func:`check` — the model's checks (the gains of paper §3.4, gain times sample
+time, the rotor maps of Assumption 2), then the schema's checks between keys
+(``hil.config.check_cross_fields``), in the order the first error has always been reported.
+"""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
+from pathlib import Path
 
-from hil.config import Config
+from hil.config import Config, check_cross_fields, resolve_config
 from hil.disturbances import ExternalTorque, LossOfEffectiveness, Schedule
-from hil.dobc import DobcController
+from hil.dobc import DobcController, gain_problems
 from hil.errors import ConfigError
 from hil.estimator import TrmsEstimator
 from hil.plant import NO_DISTURBANCE, RotorMap, TrmsParams, make_rhs
 from hil.references import AxisSine, Constant, Sinusoid, Steps
 from hil.rig import RigMap
 from hil.sensors import SensorModel
-from hil.trms_control import TrmsGains, build_trms_controller, nominal_beam_accel
+from hil.trms_control import TrmsGains, build_trms_controller, nominal_beam_accel, trms_steps
 
-__all__ = ["plant_params", "trms_gains", "controller", "estimator", "rig_map",
-           "sensor_model", "reference", "schedule", "initial_state"]
+__all__ = ["load_config", "check", "plant_params", "trms_gains", "controller", "estimator",
+           "rig_map", "sensor_model", "reference", "schedule", "initial_state", "monitor"]
+
+
+def load_config(path: str | Path | None = None, overrides: Iterable[str] = (),
+                data: dict | None = None) -> Config:
+    """Load a scenario and refuse it unless every check passes: the loader to call.
+
+    Parameters
+    ----------
+    path : str or Path or None
+        A scenario YAML file; ``None`` loads the embedded default (``paper_sim1``).
+    overrides : iterable of str
+        ``dotted.key=value`` strings, applied last.
+    data : dict, optional
+        An already resolved config (from a recording) to validate instead of a file.
+
+    Raises
+    ------
+    ConfigError
+        On any problem, naming the key or file.
+    """
+    cfg = resolve_config(path, overrides, data)
+    check(cfg)
+    return cfg
+
+
+def check(cfg: Config) -> None:
+    """The checks of a config whose every key is valid on its own: the model's, then the
+    schema's between keys (``load_config`` runs them; a ``Config`` from elsewhere too).
+
+    In this order, the first failure raised: the gains (paper §3.4: each ``J_i`` Hurwitz,
+    ``mu > 0``, ``gamma > 0``); ``controller.gamma``, ``controller.mu`` and
+    ``estimator.bandwidth_rad_s`` times the sample time at most 0.5; the rotor maps
+    (Assumption 2, :func:`plant_params`); then ``hil.config.check_cross_fields``.
+
+    Raises
+    ------
+    ConfigError
+        The first check that fails, naming its key.
+    """
+    gains = trms_gains(cfg)
+    steps = trms_steps(plant_params(cfg, check=False), gains,
+                       observer=cfg["controller.disturbance_observer"],
+                       integrator=cfg["controller.integrator"])
+    for name, problem in gain_problems(steps, gains.gamma):
+        key = {"gamma": "controller.gamma", "mu2": "controller.mu"}.get(
+            name, "controller." + name.replace("/", " / controller."))
+        raise ConfigError(key, problem)
+    Ts = cfg.sample_time_s
+    for key in ("controller.gamma", "controller.mu", "estimator.bandwidth_rad_s"):
+        if cfg[key] * Ts > 0.5:
+            raise ConfigError(key, f"{cfg[key]} times the sample time {Ts:g} s is "
+                              f"{cfg[key] * Ts:.3g}; keep it <= 0.5 so the sampled loop behaves "
+                              "like the analysed continuous one (raise scenario.rate_hz or lower "
+                              "the gain)")
+    plant_params(cfg, check=True)
+    check_cross_fields(cfg)
 
 
 def _rotor(cfg: Config, which: str) -> RotorMap:

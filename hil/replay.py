@@ -16,7 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hil.config import Config, load_config
+from hil.build import load_config
+from hil.config import Config
 from hil.errors import ConfigError
 from hil.pipeline import ControlPipeline
 from hil.recording import DamagedRecordingWarning, TruncatedRecordingWarning, open_recording

@@ -18,8 +18,8 @@ import warnings
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
+from hil.build import load_config
 from hil.cli import main
-from hil.config import load_config
 from hil.recording import open_recording
 from hil.runtime.backends import open_backend
 from hil.runtime.runner import Runner, RunResult

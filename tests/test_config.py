@@ -4,13 +4,15 @@ names the key or the file; presets, overrides and the `hil check` round trip."""
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 import yaml
 
+from hil.build import load_config
 from hil.cli import main
-from hil.config import load_config
 from hil.errors import ConfigError
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
@@ -254,3 +256,40 @@ def test_recorded_data_is_validated_too():
     with pytest.raises(ConfigError) as info:
         load_config(data=data)
     assert info.value.key == "controller.A1"
+
+
+# --- the two layers -----------------------------------------------------------------------------
+
+def test_the_schema_layer_imports_nothing_of_the_model_or_above():
+    # A fresh interpreter: in this one the tests have imported everything already.
+    probe = ("import sys, hil.config; print(' '.join(sorted(m for m in sys.modules "
+             "if m == 'hil' or m.startswith('hil.'))))")
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                         timeout=60, check=True).stdout.split()
+    outside = [m for m in out if m not in ("hil", "hil.errors", "hil.config")
+               and not m.startswith("hil.config.")]
+    assert "hil.config.schema" in out and outside == []
+
+
+@pytest.mark.parametrize("model_fault", [
+    "controller.A2=[-1,4]",   # §3.4
+    "controller.gamma=600",   # gain times sample time
+    "plant.main.a=0",         # Assumption 2
+])
+@pytest.mark.parametrize("context,field_fault", [
+    ([], "limits.yaw_deg=[10,-10]"),
+    (["plant.input_limit_v=2"], "probe.bump_v=2.5"),
+    ([], "rig.enc_yaw.zero={kind: rest}"),
+    ([], "scenario.duration_s=0.0001"),
+])
+def test_the_model_checks_come_before_the_checks_between_keys(model_fault, context,
+                                                              field_fault):
+    # Both faults: the model's is reported, as when load_config was one function.
+    with pytest.raises(ConfigError) as between:
+        load_config(SIM1, [*context, field_fault])
+    with pytest.raises(ConfigError) as model:
+        load_config(SIM1, [*context, model_fault])
+    with pytest.raises(ConfigError) as both:
+        load_config(SIM1, [*context, field_fault, model_fault])
+    assert between.value.key != model.value.key
+    assert str(both.value) == str(model.value)

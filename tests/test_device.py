@@ -538,7 +538,7 @@ def test_emulated_encoders_round_to_the_nearest_count_half_to_even():
     """§5: the emulator's count is round(angle × counts_per_rev / 2π), halves to even: within
     ½ count of the angle, where a real encoder is within 1."""
     from hil import build
-    from hil.config import load_config
+    from hil.build import load_config
 
     cfg = load_config(None, ["sensors.tacho_noise_rad_s=0"])  # the emulator's sensors
     assert cfg["sensors.encoder_counts_per_rev"] == 4096

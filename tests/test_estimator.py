@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hil import build
-from hil.config import load_config
+from hil.build import load_config
 from hil.estimator import observer_gain
 from hil.plant import make_rhs, rk4_step
 from hil.report import make_report

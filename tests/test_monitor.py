@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from hil import build
-from hil.config import load_config
+from hil.build import load_config
 from hil.errors import ConfigError
 from hil.monitor import SENSOR_NAMES, MonitorSettings, PlausibilityMonitor
 from hil.monitor_eval import BOUND_DEG, BOUND_FS, perturbed_params, run_case

@@ -18,7 +18,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hil import build
-from hil.config import load_config
+from hil.build import load_config
 from hil.errors import ConfigError
 from hil.plant import NO_DISTURBANCE, Disturbance, RotorMap, TrmsParams, make_rhs, rk4_step
 

@@ -9,7 +9,7 @@ import math
 import pytest
 from runtime_support import ROOT, cli, sets
 
-from hil.config import load_config
+from hil.build import load_config
 from hil.errors import RunError
 from hil.runtime.backends import open_backend
 from hil.runtime.probe import Probe, judge

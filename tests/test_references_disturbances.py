@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hil import build
-from hil.config import load_config
+from hil.build import load_config
 from hil.disturbances import ExternalTorque, LossOfEffectiveness, Schedule
 from hil.plant import NO_DISTURBANCE, Disturbance
 from hil.references import AxisSine, Constant, Sinusoid, Steps

@@ -13,7 +13,7 @@ import pytest
 from runtime_support import ROOT, SIM1, cli, sets
 
 from hil import build
-from hil.config import load_config
+from hil.build import load_config
 from hil.recording import open_recording
 from hil.report import make_report
 from hil.rig import RigMap

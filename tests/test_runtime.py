@@ -27,8 +27,8 @@ from runtime_support import (
     sets,
 )
 
+from hil.build import load_config
 from hil.commands import running
-from hil.config import load_config
 from hil.errors import UsageError
 from hil.recording import open_recording
 from hil.runtime.backends import open_backend

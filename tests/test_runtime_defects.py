@@ -21,7 +21,7 @@ from runtime_support import (
     sets,
 )
 
-from hil.config import load_config
+from hil.build import load_config
 from hil.runtime import runner as runner_module
 from hil.runtime.backends import open_backend
 from hil.runtime.runner import Interrupted, Runner

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
+from hil.build import load_config
 from hil.cli import main
-from hil.config import load_config
 from hil.simulate import simulate
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"

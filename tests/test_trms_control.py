@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from hil import build
-from hil.config import load_config
+from hil.build import load_config
 from hil.plant import NO_DISTURBANCE, make_rhs
 from hil.trms_control import TrmsGains, build_trms_controller, nominal_beam_accel, trms_steps
 

@@ -15,7 +15,7 @@ from hil.errors import UsageError
 if TYPE_CHECKING:
     from hil.config import Config
 
-# hil.config and hil.report (numpy, yaml) are imported where they are used: a dry run starts
+# hil.build and hil.report (numpy, yaml) are imported where they are used: a dry run starts
 # its emulator child before it loads them, so the two start-ups overlap.
 
 __all__ = ["add_config_args", "add_report_args", "add_record_args", "load_from_args",
@@ -65,7 +65,7 @@ def baud_rate(text: str) -> int:
 
 
 def load_from_args(args) -> Config:
-    from hil.config import load_config
+    from hil.build import load_config
 
     return load_config(args.config, args.overrides)
 

@@ -81,7 +81,7 @@ def _plant(args) -> tuple[PlantPort, int, str, int, int | None]:
             raise UsageError("--plant integrator takes no CONFIG or --set")
         plant = IntegratorPlant(tick_period_s=_INTEGRATOR_TICK_US / 1e6)
         return plant, _INTEGRATOR_TICK_US, "double-integrator plant", 0, None
-    from hil.config import load_config
+    from hil.build import load_config
     from hil.sim_device import TrmsPlantPort
 
     cfg = load_config(args.config, args.overrides)

@@ -117,14 +117,14 @@ def _steps(probe, cfg, args, result: dict, out) -> None:
 
 
 def run(args) -> int:
-    from hil.config import load_config
+    from hil.build import load_config
     from hil.runtime.backends import open_backend
     from hil.runtime.probe import Probe
 
     if args.config is None:
-        from hil.config import _configs_dir
+        from hil.config import configs_dir
 
-        cfg = load_config(_configs_dir() / PROBE_DEFAULT_CONFIG, args.overrides)
+        cfg = load_config(configs_dir() / PROBE_DEFAULT_CONFIG, args.overrides)
     else:
         cfg = load_from_args(args)
     if args.seconds is not None and not args.seconds > 0:
