@@ -8,6 +8,8 @@ Package map (data flows top to bottom):
 - ``hil.estimator``                    beam-rate / rotor-state estimation from encoders and tachos
 - ``hil.references``, ``hil.disturbances``  scenario inputs
 - ``hil.config``                       YAML configs, presets, validation, ``--set`` overrides
+- ``hil.build``                        ``load_config`` (schema and model checks) and the
+                                       runtime objects built from a config
 - ``hil.simulate``, ``hil.report``     the in-process closed loop and its metrics
 - ``hil.cli``                          the ``hil`` command
 

@@ -9,7 +9,8 @@ The three steps of eq. 72, each a ``hil.dobc.Step``:
 Step 3 uses the thrust ``rho1`` as its coordinate, so the library's ``u = g^-1(...)`` with
 ``g = J1 g2`` is exactly eq. 77's ``u = g2^-1[-f2 + J1^-1(v2f' + g1^T zbar2 + A3 z3)]``
 (eq. 80's Jacobian ``J1`` is the rotor maps' slope, which Assumption 2 needs bounded away
-from zero: ``hil.config`` refuses a map that is not). Corrections to the printed equations:
+from zero: ``hil.build.load_config`` refuses a map that is not). Corrections to the printed
+equations:
 
 - eq. 77 ``v1 = x1d' - A1 z1`` → ``+ A1 z1`` (sign; see ``hil.dobc``);
 - eq. 82 ``-A2 chi2`` → ``-Lambda2 chi2`` (Greek/Latin swap), realised here by integrating
