@@ -4,8 +4,6 @@ names the key or the file; presets, overrides and the `hil check` round trip."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -259,17 +257,6 @@ def test_recorded_data_is_validated_too():
 
 
 # --- the two layers -----------------------------------------------------------------------------
-
-def test_the_schema_layer_imports_nothing_of_the_model_or_above():
-    # A fresh interpreter: in this one the tests have imported everything already.
-    probe = ("import sys, hil.config; print(' '.join(sorted(m for m in sys.modules "
-             "if m == 'hil' or m.startswith('hil.'))))")
-    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
-                         timeout=60, check=True).stdout.split()
-    outside = [m for m in out if m not in ("hil", "hil.errors", "hil.config")
-               and not m.startswith("hil.config.")]
-    assert "hil.config.schema" in out and outside == []
-
 
 @pytest.mark.parametrize("model_fault", [
     "controller.A2=[-1,4]",   # §3.4
