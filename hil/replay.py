@@ -111,7 +111,7 @@ def trace_from_recording(rec, cfg: Config) -> RunTrace:
     s, c = paired_columns(rec)
     n = len(s["tick"])
     tr = RunTrace.allocate(n, cfg["scenario.rate_hz"])
-    tr.rows[:, 0] = s["tick"][:n] / cfg["scenario.rate_hz"]
+    tr.t[:] = s["tick"][:n] / cfg["scenario.rate_hz"]
     tr.ref[:, 0], tr.ref[:, 1] = c["ref_yaw_rad"][:n], c["ref_pitch_rad"][:n]
     tr.meas[:, 0], tr.meas[:, 1] = s["yaw_rad"][:n], s["pitch_rad"][:n]
     tr.u_req[:, 0], tr.u_req[:, 1] = c["u_req_tail_v"][:n], c["u_req_main_v"][:n]
