@@ -62,3 +62,21 @@ def test_docs_link_to_files_that_exist():
             if "://" in target:
                 continue
             assert (doc.parent / target).exists(), f"{doc.name} links to missing {target}"
+
+
+def test_the_architecture_page_names_rooms_that_exist():
+    """Every source path and ``module:name`` the architecture page names is in the tree: a
+    room moved without the map would send a newcomer to the wrong door."""
+    text = (ROOT / "docs" / "architecture.md").read_text()
+    paths = set(re.findall(r"`((?:hil|trms_link|firmware)/[\w/.]+?)(?::(\w+))?`", text))
+    assert len(paths) >= 15  # the regex finds the page's paths at all
+    for path, name in sorted(paths):
+        assert (ROOT / path).exists(), f"architecture.md names missing {path}"
+        if name:
+            assert re.search(rf"^(\s*(def|class) {name}\b|{name} =)", (ROOT / path).read_text(),
+                             re.M), \
+                f"architecture.md names {path}:{name}, which is not defined there"
+    # The table's short names (`sensors.py`, ...) of the core.
+    for short in re.findall(r"`(\w+\.py)`", text.split("## What each room owns")[1]
+                            .split("\n| **`hil/config/`**")[0]):
+        assert (ROOT / "hil" / short).exists(), f"architecture.md's core names missing {short}"
