@@ -11,7 +11,6 @@
  * Doubles are printed with %.17g, so they read back as the same doubles.
  * Exit 0; 2 when PARAMS does not load or a command is malformed (the reason on stderr).
  */
-#include <inttypes.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -51,8 +50,7 @@ int main(int argc, char **argv)
         } else if (strcmp(cmd, "read") == 0) {
             int32_t c[4];
             trms_plant_read(&plant, c);
-            printf("read %" PRId32 " %" PRId32 " %" PRId32 " %" PRId32 "\n", c[0], c[1], c[2],
-                   c[3]);
+            printf("read %ld %ld %ld %ld\n", (long)c[0], (long)c[1], (long)c[2], (long)c[3]);
         } else if (strcmp(cmd, "advance") == 0) {
             double ut, um;
             if (volts(strtok(NULL, " \t\r\n"), &ut) || volts(strtok(NULL, " \t\r\n"), &um)) {
@@ -63,8 +61,8 @@ int main(int argc, char **argv)
             trms_plant_advance(&plant, ut, um);
         } else if (strcmp(cmd, "state") == 0) {
             const double *x = plant.x;
-            printf("state %" PRIu64 " %.17g %.17g %.17g %.17g %.17g %.17g\n", plant.tick, x[0],
-                   x[1], x[2], x[3], x[4], x[5]);
+            printf("state %llu %.17g %.17g %.17g %.17g %.17g %.17g\n",
+                   (unsigned long long)plant.tick, x[0], x[1], x[2], x[3], x[4], x[5]);
         } else {
             fprintf(stderr, "plant-driver: script line %ld: unknown command '%.40s'\n", n, cmd);
             return 2;
