@@ -164,7 +164,20 @@ def _comment_safe(text: str) -> str:
 
 
 def render_text(entries: list[Entry], command: str) -> str:
-    """The params file of ``entries`` (:func:`plant_entries`), naming the ``command``."""
+    """The params file that ``trms_plant_load`` reads.
+
+    Parameters
+    ----------
+    entries : list of (str, tuple)
+        From :func:`plant_entries`.
+    command : str
+        The command line that wrote it, for the file's comment.
+
+    Returns
+    -------
+    str
+        One ``key value…`` line per entry after three comment lines; floats as ``repr``.
+    """
     lines = ["# The TRMS plant for firmware/plant/trms_plant.c, written by",
              f"# {_comment_safe(command)}",
              "# Floats are Python's repr: each reads back as the same double."]
@@ -174,8 +187,21 @@ def render_text(entries: list[Entry], command: str) -> str:
 
 
 def render_c_header(entries: list[Entry], command: str) -> str:
-    """``default_preset.h``: ``entries`` as the ``trms_plant_params`` initializer of the
-    built-in preset, naming the ``command`` that regenerates it."""
+    """``default_preset.h``: the built-in preset as a ``trms_plant_params`` initializer.
+
+    Parameters
+    ----------
+    entries : list of (str, tuple)
+        From :func:`plant_entries`.
+    command : str
+        The command line that regenerates the header (``--force`` is appended), for its
+        comment.
+
+    Returns
+    -------
+    str
+        The header's text: designated initializers named as the params file's keys.
+    """
     body: list[str] = []
     events: list[str] = []
     for key, values in entries:
