@@ -15,6 +15,7 @@ from pathlib import Path
 
 import pytest
 import serial
+from firmware_support import host_argv
 
 from hil.cli import main
 from trms_link.codec import TO_HOST, Deframer, Sample, Status, encode_sample
@@ -23,13 +24,16 @@ from trms_link.host import HostSession, LinkState
 
 ROOT = Path(__file__).resolve().parents[1]
 TIMEOUT_S = 10.0
+DEVICES = ["python", "c"]
+"""``hil emulate`` itself, or the C firmware's host build in its place (firmware/)."""
 
 
 class Emulator:
     """A ``hil`` device command in a child process, and what it printed first."""
 
-    def __init__(self, *args: str):
-        self.proc = subprocess.Popen([sys.executable, "-m", "hil.cli", *args], cwd=ROOT,
+    def __init__(self, *args: str, device: str = "python"):
+        argv = [sys.executable, "-m", "hil.cli", *args] if device == "python" else host_argv(*args)
+        self.proc = subprocess.Popen(argv, cwd=ROOT,
                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         ready, _, _ = select.select([self.proc.stdout], [], [], TIMEOUT_S)
         if not ready:
@@ -52,8 +56,8 @@ class Emulator:
 def spawn() -> Iterator[Callable[..., Emulator]]:
     started: list[Emulator] = []
 
-    def start(*args: str) -> Emulator:
-        started.append(Emulator(*args))
+    def start(*args: str, device: str = "python") -> Emulator:
+        started.append(Emulator(*args, device=device))
         return started[-1]
 
     yield start
@@ -91,8 +95,9 @@ def handshake(port: serial.SerialBase, host: HostSession, watchdog_us: int = 2_0
     return exchange(port, host, lambda: host.state is LinkState.ARMED)
 
 
-def test_lockstep_emulator_over_a_pty_answers_every_command_with_the_next_sample(spawn):
-    emu = spawn("emulate", "--pty", "--lockstep", "--plant", "integrator")
+@pytest.mark.parametrize("device", DEVICES)
+def test_lockstep_emulator_over_a_pty_answers_every_command_with_the_next_sample(spawn, device):
+    emu = spawn("emulate", "--pty", "--lockstep", "--plant", "integrator", device=device)
     assert emu.where.startswith("/dev/")
     with serial.Serial(emu.where, timeout=1) as port:
         host = HostSession(0xE1)
@@ -113,8 +118,9 @@ def test_lockstep_emulator_over_a_pty_answers_every_command_with_the_next_sample
     assert code == 0 and "stopped" in err
 
 
-def test_free_run_emulator_keeps_its_rate_flags_stale_ticks_and_its_watchdog_fires(spawn):
-    emu = spawn("emulate", "--free-run", "--plant", "integrator")
+@pytest.mark.parametrize("device", DEVICES)
+def test_free_run_emulator_keeps_its_rate_flags_stale_ticks_and_its_watchdog_fires(spawn, device):
+    emu = spawn("emulate", "--free-run", "--plant", "integrator", device=device)
     with serial.Serial(emu.where, timeout=1) as port:
         host = HostSession(0xE2)
         arming = handshake(port, host, watchdog_us=20_000)
@@ -153,8 +159,9 @@ def test_tcp_emulator_is_a_pyserial_socket_url(spawn):
     assert emu.stop()[0] == 0
 
 
-def test_trms_emulator_serves_the_default_scenario(spawn):
-    emu = spawn("emulate", "--lockstep")
+@pytest.mark.parametrize("device", DEVICES)
+def test_trms_emulator_serves_the_default_scenario(spawn, device):
+    emu = spawn("emulate", "--lockstep", device=device)
     with serial.Serial(emu.where, timeout=1) as port:
         host = HostSession(0xE4)
         handshake(port, host)
