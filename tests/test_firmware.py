@@ -8,6 +8,7 @@ import json
 import select
 import signal
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -364,11 +365,32 @@ def test_the_host_build_serves_a_session_like_the_python_device(bridge):
     assert code == 0 and "stopped at 0 V" in err
 
 
+def hil_json(*argv: str) -> dict:
+    proc = subprocess.run([sys.executable, "-m", "hil.cli", *argv, "--no-record", "--json"],
+                          cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    return json.loads(proc.stdout)
+
+
+def test_hil_run_against_the_c_lockstep_device_is_the_dry_run_to_the_bit(bridge):
+    """The C core and the C plant in lockstep give the run that the Python emulator gives:
+    the same samples, so the same controller outputs and the same errors, exactly."""
+    dev = bridge("--lockstep")  # the built-in preset: paper_sim1's
+    short = ["--set", "scenario.duration_s=5"]
+    run = hil_json("run", "configs/paper_sim1.yaml", "--port", dev.where, "--yes", *short)
+    dry = hil_json("dry-run", "configs/paper_sim1.yaml", "--fast", *short)
+    assert run["ticks"] == dry["ticks"] == 5000 and run["link"]["samples_lost"] == 0
+    assert run["device"]["device_uid"] != dry["device"]["device_uid"]  # two devices
+    for key in ("overall", "saturation_fraction", "control_effort"):
+        assert run[key] == dry[key], key
+
+
 @pytest.mark.parametrize("argv, message", [
     (["--bogus"], "unknown argument --bogus"),
     (["--plant", "elbow"], "--plant elbow: expected trms or integrator"),
     (["--plant"], "--plant needs a value"),
     (["--plant", "integrator", "--params", "p.txt"], "takes no --params"),
+    (["--rt-priority", "high"], "--rt-priority high: expected an integer within 0..99"),
 ])
 def test_host_build_usage_mistakes_are_one_line_and_exit_2(argv, message):
     proc = subprocess.run(host_argv("emulate", *argv), capture_output=True, text=True,

@@ -1,6 +1,7 @@
 /* trms-bridge-host: the bridge firmware's core with a host HAL on a pseudo-terminal.
  *
  *   trms-bridge-host [--pty] [--lockstep | --free-run] [--plant trms|integrator] [--params FILE]
+ *                    [--rt-priority N]
  *
  * Prints the pty's path on the first stdout line (a host opens it as a serial port, like
  * `hil emulate`'s), a description on stderr, and serves until SIGINT or SIGTERM: then the
@@ -11,6 +12,10 @@
  * the pty's master end. Free-run ticks follow the clock, and when this process is scheduled
  * late its clock slips as the Python emulator's does (protocol.md §7.2: its plant steps once
  * per tick and has no real time to keep). Lockstep is the Python emulator's lockstep.
+ * A free-running device keeps real time, as the rig's microcontroller does: it runs at
+ * SCHED_FIFO (--rt-priority, default 50 as runtime.rt_priority; 0: normal) with its memory
+ * locked where the system allows, as `hil emulate` does; lockstep time is simulated and
+ * needs no priority.
  */
 #define _XOPEN_SOURCE 700
 
@@ -21,7 +26,9 @@
 #include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
+#include <sched.h>
 #include <string.h>
+#include <sys/mman.h>
 #include <sys/select.h>
 #include <termios.h>
 #include <time.h>
@@ -42,6 +49,7 @@
 #define FIRMWARE_VERSION ((0u << 16) | (1u << 8) | 0u)
 #define TX_BUFFER 16384
 #define DEADLINE_SPIN_US 200  /* poll, not sleep, this close to a tick (a sleep wakes late) */
+#define DEFAULT_RT_PRIORITY 50
 
 /* --- the HAL ---------------------------------------------------------------------------- */
 
@@ -174,7 +182,7 @@ static int usage(const char *fmt, const char *arg)
     fprintf(stderr, PROG ": ");
     fprintf(stderr, fmt, arg);
     fprintf(stderr, " (usage: " PROG " [--pty] [--lockstep | --free-run] [--plant trms|integrator]"
-                    " [--params FILE])\n");
+                    " [--params FILE] [--rt-priority N])\n");
     return 2;
 }
 
@@ -240,7 +248,7 @@ static int wait_event(void)
 
 int main(int argc, char **argv)
 {
-    int lockstep = 0, use_integrator = 0;
+    int lockstep = 0, use_integrator = 0, rt_priority = DEFAULT_RT_PRIORITY;
     const char *params = NULL;
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i];
@@ -250,11 +258,18 @@ int main(int argc, char **argv)
             lockstep = 1;
         } else if (strcmp(a, "--free-run") == 0) {
             lockstep = 0;
-        } else if (strcmp(a, "--plant") == 0 || strcmp(a, "--params") == 0) {
+        } else if (strcmp(a, "--plant") == 0 || strcmp(a, "--params") == 0 ||
+                   strcmp(a, "--rt-priority") == 0) {
             if (i + 1 >= argc)
                 return usage("%s needs a value", a);
             const char *v = argv[++i];
-            if (strcmp(a, "--params") == 0)
+            if (strcmp(a, "--rt-priority") == 0) {
+                char *end;
+                long prio = strtol(v, &end, 10);
+                if (*v == 0 || *end != 0 || prio < 0 || prio > 99)
+                    return usage("--rt-priority %s: expected an integer within 0..99", v);
+                rt_priority = (int)prio;
+            } else if (strcmp(a, "--params") == 0)
                 params = v;
             else if (strcmp(v, "integrator") == 0)
                 use_integrator = 1;
@@ -327,10 +342,28 @@ int main(int argc, char **argv)
     prctl(PR_SET_TIMERSLACK, 1UL, 0UL, 0UL, 0UL);  /* wake at each tick, not 50 us after it */
 #endif
 
+    const char *scheduling = "normal scheduling";
+    char refused[120];
+    if (!lockstep && rt_priority > 0) {
+        struct sched_param sp;
+        memset(&sp, 0, sizeof sp);
+        sp.sched_priority = rt_priority;
+        if (sched_setscheduler(0, SCHED_FIFO, &sp) != 0) {
+            snprintf(refused, sizeof refused, "normal scheduling (SCHED_FIFO refused: %s)",
+                     strerror(errno));
+            scheduling = refused;
+        } else {
+            snprintf(refused, sizeof refused, "SCHED_FIFO %d%s", rt_priority,
+                     mlockall(MCL_CURRENT | MCL_FUTURE) == 0 ? ", memory locked" : "");
+            scheduling = refused;
+        }
+    }
+
     printf("%s\n", ptsname(master_fd));
     fflush(stdout);
-    fprintf(stderr, PROG ": %s device, %s, %" PRIu32 " us ticks, on %s (Ctrl-C to stop)\n",
-            lockstep ? "lockstep" : "free-run", plant.what, plant.tick_us, ptsname(master_fd));
+    fprintf(stderr, PROG ": %s device, %s, %" PRIu32 " us ticks, %s, on %s (Ctrl-C to stop)\n",
+            lockstep ? "lockstep" : "free-run", plant.what, plant.tick_us, scheduling,
+            ptsname(master_fd));
 
     trms_bridge_boot(&dev);
     flush_tx();
