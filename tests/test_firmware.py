@@ -366,7 +366,7 @@ def test_the_host_build_serves_a_session_like_the_python_device(bridge):
 
 
 def hil_json(*argv: str) -> dict:
-    proc = subprocess.run([sys.executable, "-m", "hil.cli", *argv, "--no-record", "--json"],
+    proc = subprocess.run([sys.executable, "-m", "hil.cli", *argv, "--json"],
                           cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     return json.loads(proc.stdout)
@@ -376,13 +376,27 @@ def test_hil_run_against_the_c_lockstep_device_is_the_dry_run_to_the_bit(bridge)
     """The C core and the C plant in lockstep give the run that the Python emulator gives:
     the same samples, so the same controller outputs and the same errors, exactly."""
     dev = bridge("--lockstep")  # the built-in preset: paper_sim1's
-    short = ["--set", "scenario.duration_s=5"]
+    short = ["--set", "scenario.duration_s=5", "--no-record"]
     run = hil_json("run", "configs/paper_sim1.yaml", "--port", dev.where, "--yes", *short)
     dry = hil_json("dry-run", "configs/paper_sim1.yaml", "--fast", *short)
     assert run["ticks"] == dry["ticks"] == 5000 and run["link"]["samples_lost"] == 0
     assert run["device"]["device_uid"] != dry["device"]["device_uid"]  # two devices
     for key in ("overall", "saturation_fraction", "control_effort"):
         assert run[key] == dry[key], key
+
+
+def test_hil_probe_bump_passes_against_the_c_device_serving_an_exported_plant(bridge,
+                                                                          tmp_path):
+    """A preset's plant goes to the host build as a params file generated from the config
+    (hil export-plant), here paper_exp1's, which starts at rest as the probe needs."""
+    params = tmp_path / "exp1.params"
+    export = subprocess.run([sys.executable, "-m", "hil.cli", "export-plant",
+                             "configs/paper_exp1.yaml", "-o", str(params)], cwd=ROOT,
+                            capture_output=True, text=True, timeout=120)
+    assert export.returncode == 0, export.stderr
+    dev = bridge("--lockstep", "--params", str(params))
+    probe = hil_json("probe", "configs/paper_exp1.yaml", "--port", dev.where, "--bump", "--yes")
+    assert probe["bump"]["passed"], probe["bump"]
 
 
 @pytest.mark.parametrize("argv, message", [
