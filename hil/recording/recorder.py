@@ -8,18 +8,17 @@ MCAP work, compression and disk I/O, so nothing in the loop's process holds the 
 nothing the disk does can stall the loop. When the ring is full (the writer is stuck for tens of
 seconds) records are dropped and counted, never waited for.
 
-The hand-off protocol (ring records, the notify, ack and status pipes) is
-:mod:`hil.recording.handoff`, which the writer imports too. Both pipes are non-blocking on the
-loop side: one pipe write per batch, and the ack pipe is read only when the ring is getting
-full, so a tick never waits for the writer.
+:meth:`Recorder.open` checks its arguments, creates the file and starts the writer with
+:mod:`hil.recording.spawn`. The hand-off protocol (ring records, the notify, ack and status
+pipes) is :mod:`hil.recording.handoff`, which the writer imports too. Both pipes are
+non-blocking on the loop side: one pipe write per batch, and the ack pipe is read only when
+the ring is getting full, so a tick never waits for the writer.
 """
 
 from __future__ import annotations
 
 import json
-import mmap
 import os
-import pickle
 import select
 import stat
 import struct
@@ -29,11 +28,8 @@ import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from types import TracebackType
-from typing import Any
+from typing import Any, BinaryIO
 
-import mcap
-
-import hil
 from hil.errors import ConfigError, RunError
 from hil.recording.handoff import (
     ACK,
@@ -41,14 +37,19 @@ from hil.recording.handoff import (
     EVENT_HEAD,
     EVENT_TEXT_LIMIT,
     NOTIFY,
-    RECORDING_END_METADATA,
-    RECORDING_METADATA,
     STORAGE_FAILURE,
     WRITTEN,
     Attachment,
     LogLevel,
 )
 from hil.recording.schema import CDR_LE_HEADER, RING_HEADER, TopicLayout, TopicSpec, validate_topics
+from hil.recording.spawn import (
+    WriterLink,
+    check_attachments,
+    check_metadata,
+    start_writer,
+    writer_setup,
+)
 
 __all__ = ["Attachment", "LogLevel", "Recorder", "Topic"]
 
@@ -82,21 +83,18 @@ class Recorder:
         self,
         path: Path,
         topics: list[Topic],
-        ring: mmap.mmap,
-        notify_fd: int,
-        ack_fd: int,
-        process: subprocess.Popen[bytes],
+        link: WriterLink,
         handoff_period_ns: int,
         batch_bytes: int,
     ):
         self.path = path
         self._topics = {t.name: t for t in topics}
         self._event_index = len(topics)
-        self._ring = ring
-        self._ring_size = len(ring)
-        self._notify_fd = notify_fd
-        self._ack_fd = ack_fd
-        self._process = process
+        self._ring = link.ring
+        self._ring_size = len(link.ring)
+        self._notify_fd = link.notify_fd
+        self._ack_fd = link.ack_fd
+        self._process = link.process
         self._handoff_period_ns = handoff_period_ns
         self._batch_bytes = batch_bytes
         self._lap_base = 0  # virtual offset of ring byte 0 in the current lap
@@ -111,8 +109,6 @@ class Recorder:
         self._failure: dict | None = None
         self._written: dict[str, int] | None = None
         self._status = b""
-        if process.stdout is not None:
-            os.set_blocking(process.stdout.fileno(), False)
 
     # ------------------------------------------------------------------ opening
     @classmethod
@@ -167,95 +163,27 @@ class Recorder:
             The writer process did not start.
         """
         layouts = validate_topics(topics)
-        meta = _check_metadata(metadata or {})
-        for att in attachments:
-            if not isinstance(att, Attachment) or not isinstance(att.data, bytes | bytearray):
-                raise ValueError(f"attachments must be Attachment(name, media_type, data): {att!r}")
-        if not 0 < chunk_period_s < 1:
-            raise ValueError(f"chunk_period_s must be in (0, 1) s, got {chunk_period_s}")
-        if not 0 < handoff_period_s <= chunk_period_s:
-            raise ValueError(
-                f"handoff_period_s must be in (0, chunk_period_s], got {handoff_period_s}"
-            )
-        largest_record = max(
-            RING_HEADER.size + EVENT_HEAD.size + 3 * EVENT_TEXT_LIMIT,
-            *(RING_HEADER.size + layout.cdr_size for layout in layouts),
-        )
-        min_ring = 64 * largest_record  # a batch (a quarter of the ring) holds 16 of any record
-        if ring_bytes < min_ring:
-            raise ValueError(f"ring_bytes must be at least {min_ring}, got {ring_bytes}")
-
+        meta = check_metadata(metadata or {})
+        check_attachments(attachments)
+        _check_periods(chunk_period_s, handoff_period_s)
+        _check_ring_bytes(ring_bytes, layouts)
+        setup = writer_setup(layouts, meta, attachments, chunk_period_s=chunk_period_s,
+                             handoff_period_s=handoff_period_s, ring_bytes=ring_bytes,
+                             fsync=fsync)
         path = Path(path)
         created = not os.path.lexists(path)
+        out = _create_file(path, overwrite)
         try:
-            out = open(path, "wb" if overwrite else "xb")  # noqa: SIM115 - handed to the writer
-        except FileExistsError:
-            raise ConfigError(str(path), "exists; choose another name or pass overwrite") from None
-        except OSError as exc:
-            raise ConfigError(str(path), f"cannot create the recording: {exc.strerror}") from None
-        if not stat.S_ISREG(os.fstat(out.fileno()).st_mode):  # /dev/null, a fifo...
-            out.close()
-            raise ConfigError(str(path), "not a regular file: a recording goes to a regular "
-                              "file only")
-
-        def discard() -> None:  # only a file this call created; never one that was there
-            if created:
-                path.unlink(missing_ok=True)
-
-        open_ns = time.time_ns()
-        setup = {
-            "topics": [(layout.topic, list(layout.fields)) for layout in layouts],
-            "metadata": {
-                **meta,
-                RECORDING_METADATA: _recording_metadata(
-                    layouts, chunk_period_s, handoff_period_s, ring_bytes
-                ),
-            },
-            "attachments": [
-                (
-                    a.name,
-                    a.media_type,
-                    bytes(a.data),
-                    a.log_time_ns or open_ns,
-                    a.create_time_ns or open_ns,
-                )
-                for a in attachments
-            ],
-            "chunk_period_s": chunk_period_s,
-            "fsync": fsync,
-            "library": f"trms-hil/{hil.__version__}",
-        }
-        ring_fd = os.memfd_create("hil-recording-ring")
-        notify_r, notify_w = os.pipe()
-        ack_r, ack_w = os.pipe()
-        child_fds = (ring_fd, notify_r, ack_w, out.fileno())
-        try:
-            try:
-                os.ftruncate(ring_fd, ring_bytes)
-                # MAP_POPULATE: the pages exist before the loop touches them (no page faults).
-                ring = mmap.mmap(ring_fd, ring_bytes, flags=mmap.MAP_SHARED | mmap.MAP_POPULATE)
-            except OSError as exc:
-                raise RunError(f"cannot set up the recording's shared ring of {ring_bytes} "
-                               f"bytes: {exc.strerror}") from None
-            process = _start_writer(child_fds, setup)
+            link = start_writer(out.fileno(), ring_bytes, setup)
         except BaseException:
-            os.close(notify_w)
-            os.close(ack_r)
-            discard()
+            _discard(path, created)
             raise
         finally:
-            for fd in child_fds[:3]:
-                os.close(fd)
-            out.close()
-        os.set_blocking(notify_w, False)
-        os.set_blocking(ack_r, False)
+            out.close()  # the writer has its own copy
         recorder = cls(
             path,
             [Topic(i, layout) for i, layout in enumerate(layouts)],
-            ring,
-            notify_w,
-            ack_r,
-            process,
+            link,
             handoff_period_ns=round(handoff_period_s * 1e9),
             batch_bytes=ring_bytes // 4,
         )
@@ -263,7 +191,7 @@ class Recorder:
             recorder._wait_ready(start_timeout_s)
         except BaseException:
             recorder._abort()
-            discard()
+            _discard(path, created)
             raise
         return recorder
 
@@ -540,53 +468,45 @@ class Recorder:
         self.close()
 
 
-def _check_metadata(metadata: Mapping[str, Mapping[str, str]]) -> dict[str, dict[str, str]]:
-    checked = {}
-    for name, record in metadata.items():
-        if not isinstance(name, str) or not isinstance(record, Mapping):
-            raise ValueError(f"metadata must map a name to a dict of str -> str: {name!r}")
-        if name in (RECORDING_METADATA, RECORDING_END_METADATA):
-            raise ValueError(f"metadata name {name!r} is reserved for the recorder")
-        for key, value in record.items():
-            if not isinstance(key, str) or not isinstance(value, str):
-                raise ValueError(f"metadata {name!r}: {key!r}: keys and values must be str")
-        checked[name] = dict(record)
-    return checked
 
-
-def _recording_metadata(
-    layouts: list[TopicLayout], chunk_period_s: float, handoff_period_s: float, ring_bytes: int
-) -> dict[str, str]:
-    return {
-        "hil_version": hil.__version__,
-        "mcap_version": getattr(mcap, "__version__", "unknown"),
-        "python": sys.version.split()[0],
-        "topics": ",".join(layout.topic for layout in layouts),
-        "chunk_period_s": repr(chunk_period_s),
-        "handoff_period_s": repr(handoff_period_s),
-        "ring_bytes": str(ring_bytes),
-    }
-
-
-def _start_writer(fds: tuple[int, int, int, int], setup: dict[str, Any]) -> subprocess.Popen[bytes]:
-    """Start ``python -m hil.recording.writer`` with our fds and send it the setup."""
-    env = dict(os.environ)
-    root = str(Path(hil.__file__).resolve().parent.parent)
-    env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
-    try:
-        process = subprocess.Popen(
-            [sys.executable, "-m", "hil.recording.writer", *map(str, fds)],
-            stdin=subprocess.PIPE,
-            stdout=subprocess.PIPE,  # one JSON line if the file cannot be written
-            pass_fds=fds,
-            env=env,
+def _check_periods(chunk_period_s: float, handoff_period_s: float) -> None:
+    """ValueError unless 0 < handoff period <= chunk period < 1 s."""
+    if not 0 < chunk_period_s < 1:
+        raise ValueError(f"chunk_period_s must be in (0, 1) s, got {chunk_period_s}")
+    if not 0 < handoff_period_s <= chunk_period_s:
+        raise ValueError(
+            f"handoff_period_s must be in (0, chunk_period_s], got {handoff_period_s}"
         )
-    except OSError as exc:
-        raise RunError(f"cannot start the recording writer: {exc}") from None
-    assert process.stdin is not None
+
+
+def _check_ring_bytes(ring_bytes: int, layouts: list[TopicLayout]) -> None:
+    """ValueError unless the ring holds 64 of the largest record (a topic's, or an event's)."""
+    largest_record = max(
+        RING_HEADER.size + EVENT_HEAD.size + 3 * EVENT_TEXT_LIMIT,
+        *(RING_HEADER.size + layout.cdr_size for layout in layouts),
+    )
+    min_ring = 64 * largest_record  # a batch (a quarter of the ring) holds 16 of any record
+    if ring_bytes < min_ring:
+        raise ValueError(f"ring_bytes must be at least {min_ring}, got {ring_bytes}")
+
+
+def _create_file(path: Path, overwrite: bool) -> BinaryIO:
+    """The recording file, created (or, with ``overwrite``, truncated) as a regular file."""
     try:
-        pickle.dump(setup, process.stdin, protocol=pickle.HIGHEST_PROTOCOL)
-        process.stdin.close()
-    except BrokenPipeError:
-        pass  # it died at start; _wait_ready reports its exit code
-    return process
+        out = open(path, "wb" if overwrite else "xb")  # noqa: SIM115 - the caller closes it
+    except FileExistsError:
+        raise ConfigError(str(path), "exists; choose another name or pass overwrite") from None
+    except OSError as exc:
+        raise ConfigError(str(path), f"cannot create the recording: {exc.strerror}") from None
+    if not stat.S_ISREG(os.fstat(out.fileno()).st_mode):  # /dev/null, a fifo...
+        out.close()
+        raise ConfigError(str(path), "not a regular file: a recording goes to a regular "
+                          "file only")
+    return out
+
+
+def _discard(path: Path, created: bool) -> None:
+    """Remove a recording that failed to start: only a file ``open`` created, never one that
+    was there before."""
+    if created:
+        path.unlink(missing_ok=True)
