@@ -6,6 +6,8 @@ import math
 import os
 import signal
 import struct
+import subprocess
+import sys
 import time
 import tracemalloc
 
@@ -13,6 +15,7 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
+import hil.recording
 from hil.commands import recover as recover_command
 from hil.errors import ConfigError, RunError, UsageError
 from hil.recording import (
@@ -290,6 +293,28 @@ def test_reader_refuses_missing_and_non_mcap_files(tmp_path):
     (tmp_path / "empty.mcap").write_bytes(b"")
     with pytest.raises(ConfigError, match="not an MCAP file"):
         open_recording(tmp_path / "empty.mcap")
+
+
+def test_every_public_name_of_the_package_resolves():
+    """The package exports lazily: each name in ``__all__`` is looked up in its module (an
+    AttributeError here is a name whose module moved)."""
+    for name in hil.recording.__all__:
+        value = getattr(hil.recording, name)
+        if isinstance(value, type) or callable(value) and hasattr(value, "__code__"):
+            assert value.__name__ == name, (name, value)
+
+
+def test_the_reader_side_imports_nothing_of_the_loop_side():
+    """Reading and recovering a file start no process: a fresh interpreter that imports them
+    has not imported the loop-side recorder, what starts the writer, nor the writer."""
+    loop_side = ["hil.recording.recorder", "hil.recording.spawn", "hil.recording.writer"]
+    code = ("import sys\n"
+            "from hil.recording import open_recording, recover, DamagedRecordingWarning\n"
+            "open_recording, recover, DamagedRecordingWarning\n"
+            f"print([m for m in {loop_side!r} if m in sys.modules])")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          check=True, timeout=60)
+    assert done.stdout.strip() == "[]", done.stdout
 
 
 # ---------------------------------------------------------------- the writer never blocks log()

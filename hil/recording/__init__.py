@@ -7,6 +7,12 @@
 * :func:`recover` - rewrites a cut file as a valid one (``hil recover``);
 * :func:`topics_markdown_table` - the topic/field table of ``docs/recording.md``.
 
+Modules, in the order the data flows: :mod:`~hil.recording.schema` (topic layouts),
+:mod:`~hil.recording.recorder` (the loop side), :mod:`~hil.recording.spawn` (starts the
+writer process), :mod:`~hil.recording.handoff` (what the two say to each other),
+:mod:`~hil.recording.writer` (the writer process), :mod:`~hil.recording.mcap_out` (the MCAP
+records it writes); reading back: :mod:`~hil.recording.scan` (the records of a file, cut or
+damaged), :mod:`~hil.recording.reader`, :mod:`~hil.recording.repair` (``recover``).
 See ``docs/recording.md`` for the file layout.
 """
 
@@ -21,13 +27,12 @@ if TYPE_CHECKING:
         DamagedRecordingWarning,
         Event,
         Recording,
-        RecoverStats,
         TopicInfo,
         TruncatedRecordingWarning,
         open_recording,
-        recover,
     )
     from hil.recording.recorder import Recorder, Topic
+    from hil.recording.repair import RecoverStats, recover
     from hil.recording.schema import FIELD_TYPES, TopicSpec, topics_markdown_table
 
 # Imported on first use (PEP 562): the writer process (``python -m hil.recording.writer``)
@@ -38,15 +43,14 @@ _MODULE_OF = {
         [
             "Event",
             "Recording",
-            "RecoverStats",
             "TopicInfo",
             "TruncatedRecordingWarning",
             "DamagedRecordingWarning",
             "open_recording",
-            "recover",
         ],
         "hil.recording.reader",
     ),
+    **dict.fromkeys(["RecoverStats", "recover"], "hil.recording.repair"),
     **dict.fromkeys(["Attachment", "LogLevel"], "hil.recording.handoff"),
     **dict.fromkeys(["Recorder", "Topic"], "hil.recording.recorder"),
     **dict.fromkeys(["FIELD_TYPES", "TopicSpec", "topics_markdown_table"], "hil.recording.schema"),
