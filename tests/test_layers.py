@@ -43,7 +43,7 @@ RULES: list[tuple[tuple[str, ...], tuple[str, ...], str]] = [
     (("hil.recording",), CONTROL_STACK + ("hil.runtime", "hil.commands", "hil.cli",
                                           "hil.config", "trms_link"),
      "recording stores packed ticks; it knows no controller, config or link"),
-    (("hil.recording.reader", "hil.recording.scan", "hil.recording.recover"),
+    (("hil.recording.reader", "hil.recording.scan", "hil.recording.repair"),
      ("hil.recording.recorder", "hil.recording.writer", "hil.recording.spawn"),
      "reading a file needs nothing of the loop side (which spawns processes)"),
     (("hil.runtime",), ("hil.commands", "hil.cli"), "the runtime is used by commands"),
@@ -98,10 +98,8 @@ MODULES = _modules()
 def test_the_tree_has_the_modules_the_rules_name():
     """A rule about a module that no longer exists guards nothing: renamed rooms fail here."""
     named = {p for sources, _, _ in RULES for p in sources} | set(CORE)
-    missing = sorted(p for p in named
-                     if not any(_within(m, (p,)) for m in MODULES)
-                     and p not in ("hil.recording.scan", "hil.recording.recover",
-                                   "hil.recording.spawn"))
+    named |= {p for _, forbidden, _ in RULES for p in forbidden if p.startswith("hil.")}
+    missing = sorted(p for p in named if not any(_within(m, (p,)) for m in MODULES))
     assert not missing, f"rules name modules that are not in the tree: {missing}"
 
 
