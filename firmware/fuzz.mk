@@ -11,6 +11,11 @@
 #   make fuzz-coverage    line and branch coverage of the core (clang's source-based coverage):
 #                         FUZZ_COVERAGE_STREAMS streams of the own driver and libFuzzer's corpus
 #
+# And the benchmark of the device's work per tick (benchmarks/bench_firmware.py), the core
+# built as for the host build:
+#
+#   make bench-tick       build/bench_tick
+#
 # A finding stops the run with the sanitizer's report or the broken invariant, and the input:
 # libFuzzer saves it as crash-*; the own driver prints it in hex (run a saved one with
 # build/fuzz_device --run FILE).
@@ -33,7 +38,7 @@ LLVM_COV ?= $(shell command -v llvm-cov || command -v llvm-cov-$(CLANG_VERSION))
 NEED_CLANG = @test -n "$(CLANG)" || { echo "fuzz.mk: no clang here (Debian: apt-get install \
 clang libclang-rt-dev or clang-14 libclang-rt-14-dev); make fuzz needs only $(CC)"; exit 1; }
 
-.PHONY: fuzz-driver fuzz fuzz-seeds fuzz-libfuzzer fuzz-coverage
+.PHONY: fuzz-driver fuzz fuzz-seeds fuzz-libfuzzer fuzz-coverage bench-tick
 
 fuzz-driver: $(BUILD)/fuzz_device
 
@@ -72,3 +77,8 @@ fuzz-coverage: $(BUILD)/fuzz_device_coverage fuzz-seeds
 	$(LLVM_PROFDATA) merge -o $(BUILD)/fuzz.profdata $(BUILD)/fuzz-*.profraw
 	$(LLVM_COV) report $(BUILD)/fuzz_device_coverage -instr-profile=$(BUILD)/fuzz.profdata \
 	    core/trms_frame.c core/trms_msg.c core/trms_device.c core/trms_bridge.c
+
+bench-tick: $(BUILD)/bench_tick
+
+$(BUILD)/bench_tick: tests/bench_tick.c $(CORE_SRCS) $(CORE_HDRS) fuzz.mk Makefile | $(BUILD)
+	$(CC) $(CFLAGS_STRICT) -Icore -o $@ tests/bench_tick.c $(CORE_SRCS)
