@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 from pathlib import Path
+from typing import Any
 
 from hil.config import Config, check_cross_fields, resolve_config
 from hil.disturbances import ExternalTorque, LossOfEffectiveness, Schedule
@@ -26,8 +27,9 @@ from hil.rig import RigMap
 from hil.sensors import SensorModel
 from hil.trms_control import TrmsGains, build_trms_controller, nominal_beam_accel, trms_steps
 
-__all__ = ["load_config", "check", "plant_params", "trms_gains", "controller", "estimator",
-           "rig_map", "sensor_model", "reference", "schedule", "initial_state", "monitor"]
+__all__ = ["load_config", "check", "plant_params", "truth_params", "truth_changes",
+           "trms_gains", "controller", "estimator", "rig_map", "sensor_model", "reference",
+           "schedule", "initial_state", "monitor"]
 
 
 def load_config(path: str | Path | None = None, overrides: Iterable[str] = (),
@@ -60,7 +62,8 @@ def check(cfg: Config) -> None:
     In this order, the first failure raised: the gains (paper §3.4: each ``J_i`` Hurwitz,
     ``mu > 0``, ``gamma > 0``); ``controller.gamma``, ``controller.mu`` and
     ``estimator.bandwidth_rad_s`` times the sample time at most 0.5; the rotor maps
-    (Assumption 2, :func:`plant_params`); then ``hil.config.check_cross_fields``.
+    (Assumption 2, :func:`plant_params`); the true plant (``truth.*``, :func:`truth_params`);
+    then ``hil.config.check_cross_fields``.
 
     Raises
     ------
@@ -83,11 +86,12 @@ def check(cfg: Config) -> None:
                               "like the analysed continuous one (raise scenario.rate_hz or lower "
                               "the gain)")
     plant_params(cfg, check=True)
+    truth_params(cfg, check=True)
     check_cross_fields(cfg)
 
 
-def _rotor(cfg: Config, which: str) -> RotorMap:
-    r = cfg[f"plant.{which}"]
+def _rotor(pl: dict, which: str) -> RotorMap:
+    r = pl[which]
     return RotorMap(which, kind=r["kind"], full_scale_v=r["full_scale_v"], a=r["a"],
                     b_pos=r["b_pos"], b_neg=r["b_neg"], coeffs=tuple(r["coeffs"]),
                     thrust_scale=r["thrust_scale"],
@@ -95,18 +99,35 @@ def _rotor(cfg: Config, which: str) -> RotorMap:
                     time_constant_s=r["time_constant_s"], inertia_kg_m2=r["inertia_kg_m2"])
 
 
-def plant_params(cfg: Config, check: bool = True) -> TrmsParams:
-    """The plant's parameters; with ``check``, refuse a rotor map that violates Assumption 2
-    (slope below ``plant.rotor_slope_min_n_per_v`` somewhere in the input range)."""
-    pl = cfg["plant"]
+def _params(pl: dict) -> TrmsParams:
+    """``TrmsParams`` of a resolved ``plant`` mapping."""
     scalars = {k: pl[k] for k in ("l_m", "l_t", "l_b", "l_cb", "r_ms", "r_ts", "m_mr", "m_m",
                                   "m_tr", "m_t", "m_cb", "m_b", "m_ms", "m_ts", "f_v", "f_h",
                                   "g")}
-    p = TrmsParams(**scalars, input_limit_v=pl["input_limit_v"],
-                   centrifugal_term=pl["centrifugal_term"], tail=_rotor(cfg, "tail"),
-                   main=_rotor(cfg, "main"))
+    return TrmsParams(**scalars, input_limit_v=pl["input_limit_v"],
+                      centrifugal_term=pl["centrifugal_term"], tail=_rotor(pl, "tail"),
+                      main=_rotor(pl, "main"))
+
+
+def _check_shape(p: TrmsParams, section: str) -> None:
+    """What any plant needs to be integrable: polynomial maps with a slope, positive inertia."""
+    for which in ("tail", "main"):
+        rotor = getattr(p, which)
+        if rotor.kind == "polynomial" and len(rotor.coeffs) < 2:
+            raise ConfigError(f"{section}.{which}.coeffs", "a polynomial map needs at least "
+                              "two coefficients")
+    if p.J_v <= 0 or p.E + p.F <= 0:
+        raise ConfigError(section, "the masses and lengths give no positive inertia")
+
+
+def plant_params(cfg: Config, check: bool = True) -> TrmsParams:
+    """The plant model's parameters (``plant.*``: what the controller, the estimator, the
+    monitor and the probe assume); with ``check``, refuse a rotor map that violates
+    Assumption 2 (slope below ``plant.rotor_slope_min_n_per_v`` somewhere in the input range).
+    """
+    p = _params(cfg["plant"])
     if check:
-        s_min, lim = pl["rotor_slope_min_n_per_v"], pl["input_limit_v"]
+        s_min, lim = cfg["plant.rotor_slope_min_n_per_v"], cfg["plant.input_limit_v"]
         for which in ("tail", "main"):
             rotor = getattr(p, which)
             if rotor.kind == "polynomial" and len(rotor.coeffs) < 2:
@@ -119,9 +140,67 @@ def plant_params(cfg: Config, check: bool = True) -> TrmsParams:
                     f"slope >= {s_min} N/V over the input range ±{lim} V: at u = {u_bad:.3f} V "
                     f"dF/du = {rotor.thrust_slope(u_bad):.4g} N/V. The controller inverts this "
                     "slope every tick (paper Assumption 2, eq. 80)")
-        if p.J_v <= 0 or p.E + p.F <= 0:
-            raise ConfigError("plant", "the masses and lengths give no positive inertia")
+        _check_shape(p, "plant")
     return p
+
+
+def _truth_plant(cfg: Config) -> dict:
+    """The resolved ``plant`` mapping with every set ``truth.*`` key laid over it."""
+
+    def over(nominal: dict, truth: dict) -> dict:
+        out = dict(nominal)
+        for k, v in truth.items():
+            if isinstance(v, dict):
+                out[k] = over(nominal[k], v)
+            elif v is not None and k != "preset":
+                out[k] = v
+        return out
+
+    return over(cfg["plant"], cfg.data.get("truth") or {})
+
+
+def truth_params(cfg: Config, check: bool = True) -> TrmsParams:
+    """The simulated (true) plant's parameters: ``plant.*`` with every set ``truth.*`` key
+    laid over it; without truth keys, equal to :func:`plant_params`.
+
+    Only the simulated plant uses them (``hil.sim_device.TrmsPlantPort.from_config``: ``hil
+    simulate``, the emulator, the in-process devices, ``hil export-plant``, the sweeps);
+    everything that models the plant keeps :func:`plant_params`.
+
+    Parameters
+    ----------
+    cfg : Config
+        A resolved config.
+    check : bool
+        Refuse a true plant that cannot be integrated: a polynomial map with fewer than two
+        coefficients, masses and lengths without positive inertia (the true rotors need not
+        satisfy Assumption 2: that is the model's, which the controller inverts).
+
+    Raises
+    ------
+    ConfigError
+        With ``check``, naming the ``truth.*`` key.
+    """
+    p = _params(_truth_plant(cfg))
+    if check:
+        _check_shape(p, "truth")
+    return p
+
+
+def truth_changes(cfg: Config) -> list[tuple[str, Any, Any]]:
+    """``(plant key, nominal value, true value)`` of each plant value the truth changes, in
+    schema order (``hil check`` prints them); empty when the simulated plant is the model."""
+    out: list[tuple[str, Any, Any]] = []
+
+    def walk(nominal: dict, true: dict, prefix: str) -> None:
+        for k, v in nominal.items():
+            if isinstance(v, dict):
+                walk(v, true[k], f"{prefix}{k}.")
+            elif k in true and true[k] != v:
+                out.append((f"plant.{prefix}{k}", v, true[k]))
+
+    walk(cfg["plant"], _truth_plant(cfg), "")
+    return out
 
 
 def trms_gains(cfg: Config) -> TrmsGains:
@@ -160,8 +239,12 @@ def estimator(cfg: Config) -> TrmsEstimator:
                          / cfg["sensors.encoder_counts_per_rev"])
 
 
-def rig_map(cfg: Config) -> RigMap:
-    """Scales (``sensors.*``), signs and encoder zeros (``rig.*``) of the rig's channels."""
+def rig_map(cfg: Config, truth: bool = False) -> RigMap:
+    """Scales (``sensors.*``), signs and encoder zeros (``rig.*``) of the rig's channels.
+
+    The host's map assumes the model (a ``rest`` zero at the model's rest pitch); with
+    ``truth``, the simulated rig's own: its pitch encoder is zeroed where the true beam rests.
+    """
     rig = cfg["rig"]
     zeros = []
     for ch in ("enc_yaw", "enc_pitch"):
@@ -171,7 +254,8 @@ def rig_map(cfg: Config) -> RigMap:
         elif z["kind"] == "power_on":
             zeros.append((0, math.radians(z["angle_deg"])))
         else:  # rest: the beam hangs at the preset's rest pitch when the bridge powers up
-            zeros.append((0, plant_params(cfg, check=False).rest_pitch()))
+            p = truth_params(cfg, check=False) if truth else plant_params(cfg, check=False)
+            zeros.append((0, p.rest_pitch()))
     cpr, k = cfg["sensors.encoder_counts_per_rev"], cfg["sensors.tacho_rad_s_per_count"]
     return RigMap(counts_per_rev=(cpr, cpr), rad_s_per_count=(k, k),
                   enc_sign=(rig["enc_yaw"]["sign"], rig["enc_pitch"]["sign"]),
@@ -181,9 +265,12 @@ def rig_map(cfg: Config) -> RigMap:
                   zero_angle_rad=(zeros[0][1], zeros[1][1]))
 
 
-def sensor_model(cfg: Config) -> SensorModel:
-    p = plant_params(cfg, check=False)
-    return SensorModel(rig_map(cfg), cfg["sensors.tacho_noise_rad_s"], p.tail.speed_gain,
+def sensor_model(cfg: Config, truth: bool = False) -> SensorModel:
+    """The rig's encoders and tachos (``sensors.*``, ``rig.*``, the noise seed); with
+    ``truth``, of the simulated rig: the tachos read the true rotors' speeds and the pitch
+    encoder's ``rest`` zero is the true rest pitch (:func:`truth_params`)."""
+    p = truth_params(cfg, check=False) if truth else plant_params(cfg, check=False)
+    return SensorModel(rig_map(cfg, truth), cfg["sensors.tacho_noise_rad_s"], p.tail.speed_gain,
                        p.main.speed_gain, cfg["scenario.seed"])
 
 

@@ -2,7 +2,8 @@
 
 ``TrmsPlantPort`` implements ``trms_link.device.PlantPort``: the in-process simulation and the
 emulator device both drive the plant through it, which is what makes their samples identical
-for the same config and seed.
+for the same config and seed. The plant it simulates is the config's true plant (``truth.*``
+over ``plant.*``); the controller's side keeps the nominal model.
 """
 
 from __future__ import annotations
@@ -38,10 +39,14 @@ class TrmsPlantPort:
 
     @classmethod
     def from_config(cls, cfg: Config) -> TrmsPlantPort:
+        """The simulated rig of ``cfg``: the true plant (``plant.*`` with ``truth.*`` laid
+        over it, ``hil.build.truth_params``) with its own sensors, the scenario's disturbances
+        and initial state. Without ``truth.*`` keys it is the model itself."""
         from hil import build
 
-        return cls(build.plant_params(cfg), build.sensor_model(cfg), build.schedule(cfg),
-                   build.initial_state(cfg), cfg.sample_time_s, cfg["plant.rk4_substeps"])
+        return cls(build.truth_params(cfg), build.sensor_model(cfg, truth=True),
+                   build.schedule(cfg), build.initial_state(cfg), cfg.sample_time_s,
+                   cfg["plant.rk4_substeps"])
 
     def reset(self) -> None:
         """Power-on: initial state, tick 0, the noise sequence from its seed."""

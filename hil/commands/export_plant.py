@@ -1,12 +1,14 @@
 """``hil export-plant CONFIG -o FILE``: a resolved config's plant for the C plant.
 
-Writes what ``hil.sim_device.TrmsPlantPort.from_config`` builds — the plant parameters, the
-initial state, the rig's sensor and output mapping, the tacho noise and its seed, the
-disturbance schedule — as the params file ``firmware/plant/trms_plant.c`` loads
-(``--format text``, one ``key value…`` line each), or as the C initializer of its built-in
-preset (``--format c``, ``firmware/plant/default_preset.h``). Floats are written as Python's
-``repr``, the shortest decimal that reads back as the same double, so the C plant computes
-with exactly the numbers the Python one does.
+Writes what ``hil.sim_device.TrmsPlantPort.from_config`` builds — the simulated plant's
+parameters (``plant.*`` with the config's ``truth.*`` laid over it: the rig as it is, not as
+the controller models it), the initial state, the rig's sensor and output mapping, the tacho
+noise and its seed, the disturbance schedule — as the params file
+``firmware/plant/trms_plant.c`` loads (``--format text``, one ``key value…`` line each), or
+as the C initializer of its built-in preset (``--format c``,
+``firmware/plant/default_preset.h``). Floats are written as Python's ``repr``, the shortest
+decimal that reads back as the same double, so the C plant computes with exactly the numbers
+the Python one does.
 """
 
 from __future__ import annotations
@@ -51,7 +53,8 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Register the ``export-plant`` sub-command."""
     p = sub.add_parser(
         "export-plant", help="write a config's plant, rig and disturbances for the C plant",
-        description="Resolve CONFIG (preset, overrides) and write its plant parameters, "
+        description="Resolve CONFIG (preset, overrides) and write its simulated plant's "
+        "parameters (plant.* with truth.* laid over it), "
         "initial state, sensor and rig mapping, tacho noise seed and disturbance schedule as "
         "the params file the C plant (firmware/plant/) loads, or with --format c as the C "
         "header of its built-in preset. Floats round-trip exactly.")

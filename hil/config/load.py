@@ -175,9 +175,43 @@ def resolve_config(path: str | Path | None = None, overrides: Iterable[str] = ()
         # other overrides apply), as in a file that names it; an unknown name is refused.
         raw = _apply_preset(raw, preset, None, seen=())
         raw["plant"]["preset"] = preset
+    truth_preset_set = any(k == "truth.preset" for k, _ in parsed_over)
+    if data is not None and truth_preset_set:
+        raw["truth"] = {}  # as for plant.preset: the named preset's values replace the recorded
     for k, v in parsed_over:
         if any(part.isdigit() for part in k.split(".")):  # into a list item, checked later
             raw = _set_dotted(raw, k, v)
         else:
             raw = merge(raw, _set_dotted({}, k, v), SCHEMA, f"--set {k}")
+    if data is None or truth_preset_set:
+        raw["truth"] = _apply_truth_preset(raw.get("truth") or {}, near)
     return Config(validate(raw, SCHEMA), src, text, overrides)
+
+
+def _apply_truth_preset(truth: dict, near: Path | None) -> dict:
+    """``truth.preset`` resolved: each truth key left unset takes the named preset's value,
+    so a resolved config (and a recording's) holds the true plant's numbers themselves."""
+    name = truth.get("preset")
+    if name is None:
+        return truth
+    if not isinstance(name, str):
+        raise ConfigError("truth.preset", f"expected a preset name, got {short_repr(name)}")
+    try:
+        plant = _apply_preset(defaults(SCHEMA), name, near, seen=())["plant"]
+    except ConfigError as exc:
+        if exc.key != "plant.preset":
+            raise
+        raise ConfigError("truth.preset", exc.message) from None
+    return _fill_unset(truth, plant, SCHEMA["truth"])
+
+
+def _fill_unset(truth: dict, plant: dict, schema: dict) -> dict:
+    out = dict(truth)
+    for k, node in schema.items():
+        if k == "preset" and schema is SCHEMA["truth"]:
+            continue
+        if isinstance(node, dict):
+            out[k] = _fill_unset(truth.get(k) or {}, plant.get(k) or {}, node)
+        elif truth.get(k) is None and k in plant:
+            out[k] = copy.deepcopy(plant[k])
+    return out

@@ -1,6 +1,7 @@
 """The schema: every config key, its type, default and meaning, and the rules between keys.
 
-``SCHEMA`` is the table (a nested mapping of the leaf types of ``hil.config.fields``);
+``SCHEMA`` is the table (a nested mapping of the leaf types of ``hil.config.fields``; the
+``truth`` section mirrors ``plant`` with :class:`AsPlant` leaves, unset by default);
 ``iter_schema`` walks it and ``schema_markdown`` renders it for ``docs/config.md`` (a test
 keeps the doc in sync). ``check_cross_fields`` refuses combinations of keys that are each valid
 but not together, where no model is needed to tell (limits, timing, the probe's voltage).
@@ -17,6 +18,7 @@ from hil.config.fields import (
     Bool,
     Choice,
     Coeffs,
+    Field,
     ListOf,
     Number,
     Points,
@@ -30,7 +32,8 @@ from hil.errors import ConfigError
 if TYPE_CHECKING:
     from hil.config.record import Config
 
-__all__ = ["SCHEMA", "iter_schema", "schema_markdown", "check_cross_fields"]
+__all__ = ["SCHEMA", "AsPlant", "TRUTH_EXCLUDED", "iter_schema", "schema_markdown",
+           "check_cross_fields"]
 
 
 def _rotor(name: str) -> dict:
@@ -64,6 +67,59 @@ _PLANT_SCALARS = {
     "g": "gravity (m/s^2)",
 }
 
+class AsPlant(Field):
+    """A leaf of the ``truth`` section: unset (``None``, the default) it is the nominal
+    ``plant.*`` value; set, ``inner`` checks it.
+
+    Parameters
+    ----------
+    inner : Field
+        The ``plant.*`` field this key mirrors (its type, range and unit).
+    plant_key : str or None
+        The dotted ``plant.*`` key it stands for; ``None`` for a key with no nominal
+        counterpart (``truth.preset``).
+    doc : str
+        One line for ``docs/config.md``.
+    """
+
+    def __init__(self, inner: Field, plant_key: str | None, doc: str):
+        super().__init__(None, doc)
+        self.inner = inner
+        self.plant_key = plant_key
+
+    def check(self, value: Any) -> Any:
+        return None if value is None else self.inner.check(value)
+
+    def kind(self) -> str:
+        return self.inner.kind()
+
+    def default_text(self) -> str:
+        """The default column of ``docs/config.md``."""
+        return f"as `{self.plant_key}`" if self.plant_key else "unset"
+
+
+TRUTH_EXCLUDED = ("preset", "description", "input_limit_v", "rotor_slope_min_n_per_v",
+                  "rk4_substeps")
+"""``plant.*`` keys without a ``truth.*`` twin: names, the input range both ends of the link
+agree on (the device clamps to it), the bound of Assumption 2 (a check of the model, not a
+property of the rig) and the integrator's step count (numerics; it already concerns only the
+simulated plant)."""
+
+
+def _truth_of(node: dict, prefix: str) -> dict:
+    """The ``truth`` mirror of the plant sub-schema ``node`` (dotted key ``prefix``)."""
+    out: dict = {}
+    for k, v in node.items():
+        if not prefix and k in TRUTH_EXCLUDED:
+            continue
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out[k] = _truth_of(v, key + ".")
+        else:
+            out[k] = AsPlant(v, f"plant.{key}", f"the true plant's {key}: {v.doc}")
+    return out
+
+
 SCHEMA: dict = {
     "plant": {
         "preset": Text("feedback-33-220", "plant preset: a name in configs/presets/ or a path"),
@@ -80,6 +136,7 @@ SCHEMA: dict = {
         "tail": _rotor("tail"),
         "main": _rotor("main"),
     },
+    "truth": {},  # filled below: the plant's keys, each unset
     "scenario": {
         "name": Text("", "a short name for reports and recordings (in recording file names)",
                      max_len=100, name=True),
@@ -257,6 +314,14 @@ SCHEMA: dict = {
     },
 }
 
+SCHEMA["truth"] = {
+    "preset": AsPlant(Text("", "preset"), None, "the true plant starts from this plant preset "
+                      "(a name in configs/presets/ or a path) instead of the nominal plant; the "
+                      "truth keys set here apply on top. The truth section changes only the "
+                      "simulated plant (hil simulate, the emulator, the in-process devices, hil "
+                      "export-plant): controller, estimator, monitor and the probe keep plant.*"),
+    **_truth_of(SCHEMA["plant"], ""),
+}
 
 
 def iter_schema(node: dict = SCHEMA, prefix: str = "") -> Iterator[tuple[str, Any]]:
@@ -295,6 +360,8 @@ def schema_markdown() -> str:
         elif isinstance(f, ListOf):
             rows.append(f"| `{key}` | list; each item has `kind`: {', '.join(f.kinds)} | `[]` | "
                         f"{esc(f.doc)} |")
+        elif isinstance(f, AsPlant):
+            rows.append(f"| `{key}` | {esc(f.kind())} | {f.default_text()} | {esc(f.doc)} |")
         else:
             default = "required" if f.default is None else f"`{f.default!r}`"
             rows.append(f"| `{key}` | {esc(f.kind())} | {default} | {esc(f.doc)} |")
