@@ -27,6 +27,7 @@ COMMAND_MODULES = {
     "hil.commands.report": ("report",),
     "hil.commands.recover": ("recover",),
     "hil.commands.export_plant": ("export-plant",),
+    "hil.commands.sweep": ("sweep",),
 }
 """Command modules and the sub-commands each adds (a test checks the names)."""
 
