@@ -44,3 +44,4 @@ $(BUILD)/libtrms_harness.so: tests/harness.c $(CORE_SRCS) $(CORE_HDRS) Makefile 
 clean:
 	rm -rf $(BUILD)
 include fuzz.mk
+include target.mk
