@@ -41,6 +41,11 @@ ACKED = "commanded 0 V and DISARM; the device acknowledged"
 WATCHDOG_SLACK = ("runtime.watchdog_ms=500",)
 LOSS_SLACK = ("runtime.max_consecutive_lost_samples=500",)
 
+TRACKING_TARGETS = (((15.0, 30.0), 1.0), ((50.0, 60.0), 0.5))
+"""The paper_sim1 tracking targets: ((from_s, to_s), bound in degrees) that the largest yaw and
+pitch error over each window must stay below. ``hil dry-run`` meets them (test_runtime); a
+device in its place must meet them too."""
+
 
 def rt_privileges() -> bool:
     """Whether this machine lets a process use SCHED_FIFO, lock its memory and hold the CPU

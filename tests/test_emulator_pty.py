@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 import serial
 from firmware_support import host_argv
+from qemu_support import QemuBridge
 
 from hil.cli import main
 from trms_link.codec import TO_HOST, Deframer, Sample, Status, encode_sample
@@ -24,8 +25,12 @@ from trms_link.host import HostSession, LinkState
 
 ROOT = Path(__file__).resolve().parents[1]
 TIMEOUT_S = 10.0
-DEVICES = ["python", "c"]
-"""``hil emulate`` itself, or the C firmware's host build in its place (firmware/)."""
+DEVICES = ["python", "c", "qemu"]
+"""``hil emulate`` itself, or in its place the C firmware's host build (firmware/) or the
+firmware cross-compiled for a Cortex-M4F on QEMU's mps2-an386 (tests/qemu_support.py)."""
+STOPPED = {"python": "stopped", "c": "stopped", "qemu": "terminating on signal"}
+"""What each device prints on stderr when a signal ends it (QEMU's own words: the firmware
+inside sees no signal)."""
 
 
 class Emulator:
@@ -54,10 +59,10 @@ class Emulator:
 
 @pytest.fixture
 def spawn() -> Iterator[Callable[..., Emulator]]:
-    started: list[Emulator] = []
+    started: list[Emulator | QemuBridge] = []
 
-    def start(*args: str, device: str = "python") -> Emulator:
-        started.append(Emulator(*args, device=device))
+    def start(*args: str, device: str = "python") -> Emulator | QemuBridge:
+        started.append(QemuBridge(*args) if device == "qemu" else Emulator(*args, device=device))
         return started[-1]
 
     yield start
@@ -115,7 +120,7 @@ def test_lockstep_emulator_over_a_pty_answers_every_command_with_the_next_sample
             last = sample
     assert host.samples_lost == 0 and host.counters.errors == 0
     code, err = emu.stop(signal.SIGTERM)
-    assert code == 0 and "stopped" in err
+    assert code == 0 and STOPPED[device] in err
 
 
 @pytest.mark.parametrize("device", DEVICES)

@@ -17,6 +17,7 @@ from runtime_support import (
     ACKED,
     LOSS_SLACK,
     SIM1,
+    TRACKING_TARGETS,
     WATCHDOG_SLACK,
     Child,
     InProcessRun,
@@ -107,7 +108,7 @@ def test_a_short_fast_dry_run_is_repeatable(tmp_path):
 # --- 2. tracking targets --------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("window, bound_deg", [((15.0, 30.0), 1.0), ((50.0, 60.0), 0.5)])
+@pytest.mark.parametrize("window, bound_deg", TRACKING_TARGETS)
 def test_fast_dry_run_meets_the_tracking_targets(fast_sim1, window, bound_deg):
     report, _ = fast_sim1
     assert report["ticks"] == 60_000
