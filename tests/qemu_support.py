@@ -11,7 +11,9 @@ on a pty, in place of ``hil emulate`` or the host build: it starts ::
 
 waits for QEMU's ``char device redirected to /dev/pts/N (label serial0)``, and ends QEMU by
 its PID. The options are the host build's (``--lockstep``, ``--free-run``, ``--plant``,
-``--params``), passed to the firmware by semihosting.
+``--params``), passed to the firmware by semihosting. The machine keeps QEMU's defaults:
+with ``-nodefaults`` or ``-nic none``, QEMU 7.2 never read the pty (its main loop was not
+woken to poll it); the default user-mode network, which the firmware never touches, wakes it.
 
 QEMU reads a pty only while some process has it open, and it looks for one once a second: a
 host that opened the pty after QEMU started would wait up to a second for its first answer
