@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 from firmware_support import FIRMWARE
 from qemu_support import ARM_CC, QemuBridge, qemu_argv
-from runtime_support import SIM1, TRACKING_TARGETS
+from runtime_support import SIM1, TRACKING_TARGETS, WATCHDOG_SLACK, sets
 
 from hil.recording import open_recording
 
@@ -156,14 +156,20 @@ def test_hil_run_against_the_qemu_device_meets_the_tracking_targets_as_the_dry_r
     that fall within 20 s (the 15..30 s target over 15..20 s; the 50..60 s target lies
     beyond the run), met by both; and the recordings: every tick's encoder and tacho counts
     and outputs in effect (the device's samples) and the controller's commands, equal, tick
-    for tick. The plant's states under newlib's libm differ from the host's by ~1e-14 rad;
-    the counts, rounded from them, are the same here, so the commands are too."""
+    for tick. Newlib's libm is not the host's: the plant's states may differ in their last
+    bits (about 3e-14 when the plant alone ran under QEMU), which the protocol does not
+    show; the counts rounded from them are what is compared, exactly, and with equal counts
+    the controller's commands are equal too.
+
+    A lockstep device's watchdog runs on the wall clock: QEMU and the host share a loaded
+    machine, and a 20 ms stall is no subject here, so both runs get runtime_support's
+    WATCHDOG_SLACK (the samples do not depend on it while it does not fire)."""
     dev = qemu("--lockstep")  # the built-in preset: paper_sim1's
     targets = [((a, min(b, DURATION_S)), bound) for (a, b), bound in TRACKING_TARGETS
                if a < DURATION_S]
     assert targets, "no tracking target starts within the shortened run"
     windows = [arg for (a, b), _ in targets for arg in ("--window", f"{a:g}:{b:g}")]
-    short = ["--set", f"scenario.duration_s={DURATION_S}", *windows]
+    short = [*sets(f"scenario.duration_s={DURATION_S}", *WATCHDOG_SLACK), *windows]
     run = hil_json("run", SIM1, "--port", dev.where, "--yes", *short, "-o",
                    str(tmp_path / "qemu.mcap"))
     dry = hil_json("dry-run", SIM1, "--fast", *short, "-o", str(tmp_path / "dry.mcap"))
