@@ -196,8 +196,8 @@ static void serial_init(void)
 static void board_init(void)
 {
     reset_cause = read_reset_cause();
+    watchdog_init();  /* first: a clock that never locks ends in a reset, not a hang */
     clocks_init();
-    watchdog_init();
     RCC_AHB1ENR |= RCC_AHB1ENR_GPIOAEN | RCC_AHB1ENR_GPIOBEN | RCC_AHB1ENR_GPIOCEN |
                    RCC_AHB1ENR_DMA1EN;
     RCC_APB1ENR |= RCC_APB1ENR_TIM2EN | RCC_APB1ENR_TIM5EN | RCC_APB1ENR_TIM6EN |
@@ -219,11 +219,13 @@ static void board_init(void)
     pin_af(GPIOA_BASE, 3, 7);   /* USART2_RX */
     pin_pull(GPIOA_BASE, 3, GPIO_PULL_UP);
     GPIO_OSPEEDR(GPIOA_BASE) |= 2u << (2 * 2);  /* TX: fast */
-    analog_init();
+    /* Analog pins before the DAC is enabled (RM0390 chapter 14: an enabled channel drives its
+     * pin, whose digital input would otherwise draw current). */
     pin_mode(GPIOA_BASE, 4, GPIO_MODE_ANALOG);  /* DAC_OUT1 */
     pin_mode(GPIOA_BASE, 5, GPIO_MODE_ANALOG);  /* DAC_OUT2 */
     pin_mode(GPIOB_BASE, 0, GPIO_MODE_ANALOG);  /* ADC1_IN8 */
     pin_mode(GPIOC_BASE, 1, GPIO_MODE_ANALOG);  /* ADC1_IN11 */
+    analog_init();
     timers_init();
     serial_init();
 
