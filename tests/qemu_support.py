@@ -128,14 +128,17 @@ class QemuBridge:
         os.write(self._held, encode(Ping(seq=0, nonce=nonce)))
         deframer = Deframer(TO_HOST)
         end = time.monotonic() + TIMEOUT_S
-        while (left := end - time.monotonic()) > 0:
-            if select.select([self._held], [], [], left)[0]:
-                got = deframer.feed(os.read(self._held, 4096))
+        while (left := end - time.monotonic()) > 0 and self.proc.poll() is None:
+            if select.select([self._held], [], [], min(left, 0.5))[0]:
+                try:
+                    got = deframer.feed(os.read(self._held, 4096))
+                except OSError:  # EIO: QEMU closed the pty
+                    break
                 if any(type(m) is Pong and m.nonce == nonce for m in got):
                     return
         code, err = self.stop(signal.SIGKILL)
-        pytest.fail(f"the firmware on QEMU answered no PING within {TIMEOUT_S} s "
-                    f"(exit {code}): {err}")
+        pytest.fail(f"the firmware on QEMU answered no PING (waited up to {TIMEOUT_S} s; "
+                    f"QEMU's exit status {code}): {err}")
 
     def stop(self, sig: int = signal.SIGTERM) -> tuple[int, str]:
         """Signal QEMU (by its PID), reap it; its exit status and what it wrote on stderr
