@@ -43,7 +43,7 @@ from firmware_support import BUILD, FIRMWARE
 
 from trms_link.codec import TO_HOST, Deframer, Ping, Pong, encode
 
-__all__ = ["QEMU", "QEMU_ELF", "QemuBridge", "build_qemu", "qemu_argv"]
+__all__ = ["QEMU", "QEMU_ELF", "QemuBridge", "build_qemu", "missing_tools", "qemu_argv"]
 
 QEMU = "qemu-system-arm"
 QEMU_ELF = BUILD / "arm" / "trms-bridge-qemu.elf"
@@ -52,13 +52,28 @@ TIMEOUT_S = 10.0
 _BANNER = re.compile(r"char device redirected to (\S+) \(label serial0\)")
 
 
+def missing_tools(*tools: str) -> str | None:
+    """Why the Cortex-M4F builds cannot be made or run here (``tools`` and newlib for the
+    target), or ``None``."""
+    missing = [tool for tool in tools if shutil.which(tool) is None]
+    if ARM_CC in tools and ARM_CC not in missing:
+        libc = subprocess.run([ARM_CC, "-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard",
+                               "-mfpu=fpv4-sp-d16", "-print-file-name=libc_nano.a"],
+                              capture_output=True, text=True).stdout.strip()
+        if not os.path.isabs(libc):
+            missing.append("newlib for it")
+    if not missing:
+        return None
+    return (f"no {' and no '.join(missing)} on this machine (Debian: apt-get install make "
+            "gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm)")
+
+
 @functools.cache
 def _make() -> str:
     """Run ``make -C firmware qemu`` once per test session; its output, or why not."""
-    missing = [tool for tool in ("make", ARM_CC, QEMU) if shutil.which(tool) is None]
-    if missing:
-        return (f"skip: no {' and no '.join(missing)} on this machine (Debian: apt-get install "
-                "make gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm)")
+    why = missing_tools("make", ARM_CC, QEMU)
+    if why:
+        return f"skip: {why}"
     proc = subprocess.run(["make", "-C", str(FIRMWARE), "qemu"], capture_output=True,
                           text=True, timeout=600)
     if proc.returncode != 0:

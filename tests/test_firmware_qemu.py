@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import re
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -19,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from firmware_support import FIRMWARE
-from qemu_support import ARM_CC, QemuBridge, qemu_argv
+from qemu_support import ARM_CC, QemuBridge, missing_tools, qemu_argv
 from runtime_support import SIM1, TRACKING_TARGETS, WATCHDOG_SLACK, sets
 
 from hil.recording import open_recording
@@ -65,9 +64,9 @@ def sizes(elf: Path) -> dict[str, int]:
 
 
 def need_arm_tools() -> None:
-    if shutil.which("make") is None or shutil.which(ARM_CC) is None:
-        pytest.skip(f"no make or no {ARM_CC} on this machine (Debian: gcc-arm-none-eabi "
-                    "libnewlib-arm-none-eabi)")
+    why = missing_tools("make", ARM_CC)
+    if why:
+        pytest.skip(why)
 
 
 _NODE = re.compile(r'node: \{ title: "([^"]+)" label: "[^"]*?(?:\\n(\d+) bytes \(([a-z,]+)\))?"')
