@@ -28,7 +28,7 @@ import numpy as np
 from hil import build
 from hil.batch_control import ControllerArrays, DobcConstants, EstimatorArrays
 from hil.batch_metrics import ExactMetrics, FastMetrics
-from hil.batch_model import NominalArrays, PerPoint, PlantArrays, pair
+from hil.batch_model import NominalArrays, PerPoint, PlantArrays, pair, per_point
 from hil.batch_monitor import MonitorArrays
 from hil.batch_sensors import HostRigArrays, NoiseStreams, Quantiser, SensorArrays
 from hil.config import Config
@@ -204,7 +204,7 @@ class _Loop(PerPoint):
         self.device_unsigned = all(p.sensors.rig.out_sign == (1, 1) for p in ports)
         self.LO = pair([q.yaw[0] for q in limits], [q.pitch[0] for q in limits])
         self.HI = pair([q.yaw[1] for q in limits], [q.pitch[1] for q in limits])
-        self.RATE = np.array([q.rate for q in limits], dtype=np.float64)
+        self.RATE = per_point([q.rate for q in limits])
         self.OK = np.zeros((2, n), dtype=bool)
         self.OK2 = np.zeros((2, n), dtype=bool)
         self.ABS = np.zeros((2, n))

@@ -100,8 +100,13 @@ class EstimatorArrays(PerPoint):
         _add(PU, T2, x[4:6])                 # u + lr (w / k - u)
         _sub(si[0:2], PA, NU)
         if self.deadband:
-            DB, NDB = self.DB, self.NDB
-            NU[...] = np.where(NU > DB, NU - DB, np.where(NU < NDB, NU + DB, 0.0))
+            # nu - db above db, nu + db below -db, else 0.0: nu minus nu clipped to [-db, db]
+            # is each of these exactly (x - x = +0.0; x - (-db) = x + db). Only a NaN
+            # innovation differs (the scalar makes it 0.0), and it makes the estimate NaN
+            # either way, so the point stops at its rate limit in both.
+            np.maximum(NU, self.NDB, out=T2)
+            np.minimum(T2, self.DB, out=T2)
+            _sub(NU, T2, NU)
         _mul(self.K0, NU, T2)
         _add(PA, T2, x[0:2])
         _mul(self.K1, NU, T2)

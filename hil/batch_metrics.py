@@ -21,7 +21,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from hil.batch_model import PerPoint, per_point
+from hil.batch_model import PerPoint, at, per_point
 from hil.report import RunMetrics
 from hil.simulate import BLOCK_TICKS
 
@@ -134,7 +134,7 @@ class FastMetrics(PerPoint):
 
     def report(self, p: int, k_last: int, scenario: str) -> dict:
         """Point ``p``'s ``RunMetrics.report`` after its last row, at tick ``k_last``."""
-        m = RunMetrics(self.rate_hz, self.windows, float(self.limits_v[p]))
+        m = RunMetrics(self.rate_hz, self.windows, at(self.limits_v, p))
         self.all.fill(m._all, p)
         for w, sums in zip(self.win, m._win):
             w.fill(sums, p)
@@ -173,9 +173,10 @@ class ExactMetrics(PerPoint):
         np.copyto(row[7:9], u_cmd)
         self.in_block += 1
         if self.in_block == BLOCK_TICKS:
-            by_point = np.ascontiguousarray(self.rows.transpose(2, 0, 1))
-            for p, m in enumerate(self.metrics):
-                m.add(by_point[p])
+            for p0 in range(0, self.n, 64):  # each point's rows C-contiguous, as simulate's
+                chunk = np.ascontiguousarray(self.rows[:, :, p0:p0 + 64].transpose(2, 0, 1))
+                for m, rows in zip(self.metrics[p0:p0 + 64], chunk):
+                    m.add(rows)
             self.in_block = 0
 
     def report(self, p: int, k_last: int, scenario: str) -> dict:

@@ -26,20 +26,37 @@ import numpy as np
 
 from hil.plant import RotorMap, TrmsParams
 
-__all__ = ["PerPoint", "RotorArrays", "PlantArrays", "NominalArrays", "per_point", "pair"]
+__all__ = ["PerPoint", "RotorArrays", "PlantArrays", "NominalArrays", "per_point", "pair",
+           "constant", "at"]
 
 _mul, _add, _sub, _div = np.multiply, np.add, np.subtract, np.divide
 _sin, _cos = np.sin, np.cos
 
 
+def constant(a: np.ndarray) -> np.ndarray:
+    """A per-point constant: as it is, or, when every point has the same bits, one column
+    (``(..., 1)``), which broadcasts to the same elementwise results and moves no memory."""
+    a = np.ascontiguousarray(a, dtype=np.float64)
+    if a.shape[-1] > 1 and (a.view(np.int64) == a[..., :1].view(np.int64)).all():
+        return np.ascontiguousarray(a[..., :1])
+    return a
+
+
 def per_point(values: Sequence[float]) -> np.ndarray:
-    """``(n,)`` float64 array of one value per point."""
-    return np.array(values, dtype=np.float64)
+    """A constant of one value per point: ``(n,)``, or ``(1,)`` when all are equal."""
+    return constant(np.array(values, dtype=np.float64))
 
 
 def pair(first: Sequence[float], second: Sequence[float]) -> np.ndarray:
-    """``(2, n)`` float64 array: row 0 ``first``, row 1 ``second`` (one value per point)."""
-    return np.array([first, second], dtype=np.float64)
+    """A constant pair per point: row 0 ``first``, row 1 ``second``; ``(2, n)``, or
+    ``(2, 1)`` when every point has the same pair."""
+    return constant(np.array([first, second], dtype=np.float64))
+
+
+def at(a: np.ndarray, *index: int) -> float:
+    """``a[index]`` for the point ``index[-1]``, whether ``a`` is per point or one column."""
+    p = index[-1] if a.shape[-1] > 1 else 0
+    return float(a[(*index[:-1], p)])
 
 
 class PerPoint:
@@ -196,7 +213,7 @@ class PlantArrays(PerPoint):
         self.DEc = pair([q.D for q in p], [q.E for q in p])
         self.Fc = per_point([q.F for q in p])
         self.T = pair([q.tail.time_constant_s for q in p], [q.main.time_constant_s for q in p])
-        self.DEN = pair([0.0] * n, [q.J_v for q in p])   # row 0: J_h per call; row 1: J_v
+        self.DEN = np.array([[0.0] * n, [q.J_v for q in p]])  # row 0: J_h per call; 1: J_v
         for name in ("F2", "NUM", "FW", "GT", "W2", "RX", "DD"):
             setattr(self, name, np.zeros((2, n)))
         self.SC3 = np.zeros((3, n))  # (s, c, s): [0:2] is (s, c), [1:3] is (c, s)
@@ -206,13 +223,15 @@ class PlantArrays(PerPoint):
         self.XS = np.zeros((6, n))
 
     def beam(self, x: np.ndarray, u: np.ndarray, eff: np.ndarray | None,
-             torque: np.ndarray | None, out: np.ndarray) -> None:
+             torque: np.ndarray | None, out: np.ndarray, same_rotors: bool = False) -> None:
         """``out = (d yaw_rate, d pitch_rate)`` (rad/s^2) of eq. 69 at states ``x`` (6, n).
 
         ``u`` the rotors' inputs (2, n, V); ``eff`` (2, n) the thrust effectiveness of (tail,
         main) and ``torque`` (2, n) the external torques on (yaw, pitch), N m; ``None`` for
         ``hil.plant.NO_DISTURBANCE`` (the factor 1.0 is skipped, exact; the torque adds 0.0).
         ``self.LAG[0:2]`` holds ``u - x[4:6]`` (V) afterwards, which the rotor lags reuse.
+        ``same_rotors``: ``x[4:6]`` and ``u`` are the last call's, so are its thrusts and
+        reaction torques (not computed again).
         """
         SC3, NUM, t, W2 = self.SC3, self.NUM, self.t, self.W2
         SCa, SCb = SC3[0:2], SC3[1:3]
@@ -220,7 +239,8 @@ class PlantArrays(PerPoint):
         _sin(x[1], s)
         _cos(x[1], c)
         np.copyto(SC3[2], s)
-        self.rotors.thrust(x[4:6], self.F2)
+        if not same_rotors:
+            self.rotors.thrust(x[4:6], self.F2)
         if eff is None:
             _mul(self.F2, self.L, NUM)        # 1.0 * F skipped: exact
         else:
@@ -244,13 +264,14 @@ class PlantArrays(PerPoint):
         _mul(W2, SCa, W2)                     # (.. s, .. c)
         _mul(W2, SCb, W2)                     # (.. c, .. s)
         _sub(NUM, W2, NUM)
-        LAG = self.LAG
-        _sub(u, x[4:6], LAG[0:2])             # (U_t - u_h, U_m - u_v)
-        np.copyto(LAG[2], LAG[0])
-        RX = self.RX
-        _mul(self.RXN, LAG[1:3], RX)          # (rxn_h (U_m - u_v), rxn_v (U_t - u_h))
-        _mul(RX[0], c, RX[0])
-        _add(NUM, RX, NUM)
+        LAG, RX = self.LAG, self.RX
+        if not same_rotors:
+            _sub(u, x[4:6], LAG[0:2])         # (U_t - u_h, U_m - u_v)
+            np.copyto(LAG[2], LAG[0])
+            _mul(self.RXN, LAG[1:3], RX)      # (rxn_h (U_m - u_v), rxn_v (U_t - u_h))
+        _mul(RX[0], c, t)
+        _add(NUM[0], t, NUM[0])               # + rxn_h (U_m - u_v) c
+        _add(NUM[1], RX[1], NUM[1])           # + rxn_v (U_t - u_h)
         if torque is None:
             _add(NUM, 0.0, NUM)
         else:
@@ -318,7 +339,7 @@ class NominalArrays(PerPoint):
         self.G = per_point([q.g for q in p])
         self.W2K = pair([q.D - q.E for q in p], [q.K_cent for q in p])
         self.LT = per_point([q.l_t for q in p])
-        self.DEN = pair([0.0] * n, [q.J_v for q in p])
+        self.DEN = np.array([[0.0] * n, [q.J_v for q in p]])
         self.T = pair([q.tail.time_constant_s for q in p], [q.main.time_constant_s for q in p])
         self.LMJV = per_point([q.l_m / q.J_v for q in p])
         for name in ("DD", "GT", "W2", "SL"):

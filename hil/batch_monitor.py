@@ -3,7 +3,10 @@
 
 Every point starts at tick 0 and samples every tick, so the model step's phase is common to
 the batch (``monitor.decimation`` is in the batch key); which sensors re-anchor, which
-predictors advance and which alarm are masks over the points. The first alarm of a point is
+predictors advance and which alarm are masks over the points. The scalar monitor counts, per
+sensor, the ticks its reading has stood still and the ticks since its predictor last
+advanced; here each is the distance to a tick (the reading's last change; that change or the
+last model step, whichever is later), which is the same count. The first alarm of a point is
 formatted exactly as the scalar monitor formats it (the sensor order yaw, pitch, tail, main
 decides which one, as there).
 """
@@ -15,7 +18,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from hil.batch_model import PerPoint, PlantArrays, pair, per_point
+from hil.batch_model import PerPoint, PlantArrays, at, pair, per_point
 from hil.monitor import SENSOR_NAMES, PlausibilityMonitor
 
 __all__ = ["MonitorArrays"]
@@ -52,7 +55,10 @@ class MonitorArrays(PerPoint):
         self.MF = np.array([m._min_frozen for m in monitors], dtype=np.int64)
         self.phase = 0
         self.last = np.zeros((4, n))
-        self.frozen_pending = np.zeros((2, 4, n), dtype=np.int64)
+        self.changed_at = np.zeros((4, n), dtype=np.int64)  # tick of each reading's change
+        self.stepped_at = 0                                 # tick of the last model step
+        self.frozen = np.zeros((4, n), dtype=np.int64)
+        self.pending = np.zeros((4, n), dtype=np.int64)
         for name in ("pa", "pr", "held_d", "po", "u_model", "u_prev", "d", "bias", "rate_prev",
                      "accel_prev", "T", "T2", "A"):
             setattr(self, name, np.zeros((2, n)))
@@ -61,16 +67,19 @@ class MonitorArrays(PerPoint):
         self.M = np.zeros((2, n), dtype=bool)
         self.C = np.zeros((2, n), dtype=bool)
 
-    def _accel(self, yaw, pitch, yaw_rate, pitch_rate, out: np.ndarray) -> None:
+    def _accel(self, yaw, pitch, yaw_rate, pitch_rate, out: np.ndarray,
+               same_rotors: bool = False) -> None:
         """The monitor's ``_accel``: eq. 69's beam accelerations at the given angles and rates
-        with the rotor model's voltages, driven by the input in effect."""
+        with the rotor model's voltages, driven by the input in effect (``same_rotors``:
+        neither changed since the last call)."""
         XT = self.XT
         np.copyto(XT[0], yaw)
         np.copyto(XT[1], pitch)
         np.copyto(XT[2], yaw_rate)
         np.copyto(XT[3], pitch_rate)
-        np.copyto(XT[4:6], self.u_model)
-        self.model.beam(XT, self.u_prev, None, None, out)
+        if not same_rotors:
+            np.copyto(XT[4:6], self.u_model)
+        self.model.beam(XT, self.u_prev, None, None, out, same_rotors)
 
     def start(self, si: np.ndarray, u: np.ndarray, x_hat: np.ndarray) -> None:
         """The first sample (``_start``): the rotor model from the tachos, every anchor set."""
@@ -94,11 +103,10 @@ class MonitorArrays(PerPoint):
         _mul(self.OAR, up, T2)
         _add(T, T2, um)                      # at um + (1 - at) up
         np.copyto(up, u)
-        ch, last, fp = self.changed, self.last, self.frozen_pending
+        ch, last = self.changed, self.last
         np.not_equal(si, last, ch)
         np.copyto(last, si, where=ch)
-        _add(fp, 1, fp)
-        np.copyto(fp, 0, where=ch)
+        np.copyto(self.changed_at, k, where=ch)
         enc = ch[0:2]
         np.copyto(self.pa, x_hat[0:2], where=enc)
         np.copyto(self.pr, x_hat[2:4], where=enc)
@@ -128,17 +136,20 @@ class MonitorArrays(PerPoint):
         _sub(T, b, T)
         _mul(LP, T, T)
         _add(b, T, b)                        # b += lp (last - k um - b)
-        frozen, pending = self.frozen_pending
+        frozen, pending, ca = self.frozen, self.pending, self.changed_at
+        _sub(k, ca, frozen)                  # ticks the reading has stood still
+        np.maximum(ca, self.stepped_at, out=pending)
+        _sub(k, pending, pending)            # ticks since its predictor moved (0: it moved now)
+        self.stepped_at = k
         mf = self.MF
         alarms: dict[int, str] = {}
         # Encoders: the predictors of readings that stood still since the last model step.
         np.not_equal(pending[0:2], 0, M)
         H = pending[0:2] * Ts                # h = n Ts
-        pending[0:2] = 0
         pa, pr = self.pa, self.pr
-        self._accel(pa[0], x_hat[1], pr[0], x_hat[3], A)
+        self._accel(pa[0], x_hat[1], pr[0], x_hat[3], A, same_rotors=True)
         yaw_a = A[0].copy()
-        self._accel(x_hat[0], pa[1], x_hat[2], pr[1], A)
+        self._accel(x_hat[0], pa[1], x_hat[2], pr[1], A, same_rotors=True)
         A[0] = yaw_a
         _add(A, self.held_d, A)
         _mul(H, A, A)
@@ -160,7 +171,6 @@ class MonitorArrays(PerPoint):
                         alarms[p] = self._encoder_reason(i, p, float(T[i, p]), k)
         # Tachos: the rotor model's speed plus the anchored offset, against the reading.
         np.not_equal(pending[2:4], 0, M)
-        pending[2:4] = 0
         _mul(self.KS, um, T)
         _add(T, self.po, T)
         _sub(T, last[2:4], T)                # off = k um + p - last
@@ -178,7 +188,7 @@ class MonitorArrays(PerPoint):
 
     def _encoder_reason(self, i: int, p: int, off: float, k: int) -> str:
         Ts = self.Ts
-        fro = int(self.frozen_pending[0, i, p])
+        fro = int(self.frozen[i, p])
         axis = ("yaw", "pitch")[i]
         return (f"{SENSOR_NAMES[i]} looks stuck: the reading has stayed at "
                 f"{math.degrees(float(self.last[i, p])):.1f}° for {fro * Ts:.1f} s while the "
@@ -188,9 +198,9 @@ class MonitorArrays(PerPoint):
     def _tacho_reason(self, r: int, p: int, off: float, k: int) -> str:
         Ts = self.Ts
         i = 2 + r
-        fro = int(self.frozen_pending[0, i, p])
+        fro = int(self.frozen[i, p])
         rotor = ("tail", "main")[r]
-        fs = float(self.FULL[r, p])
+        fs = at(self.FULL, r, p)
         return (f"{SENSOR_NAMES[i]} looks stuck: the reading has stayed at "
                 f"{float(self.last[i, p]):.1f} rad/s for {fro * Ts:.1f} s while the applied "
                 f"input and the {rotor} rotor's lag put the rotor "

@@ -32,7 +32,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from hil.batch_model import PerPoint, pair, per_point
+from hil.batch_model import PerPoint, at, constant, pair, per_point
 from hil.rig import RigMap
 from hil.sensors import INT16_MAX, SensorModel
 
@@ -122,7 +122,7 @@ class NoiseStreams(PerPoint):
         x2pi = u1 * TWOPI
         g2rad = math.sqrt(-2.0 * math.log(1.0 - u2))
         z = math.cos(x2pi) * g2rad if channel == 0 else math.sin(x2pi) * g2rad
-        return 0.0 + z * float(self.sigma[p])
+        return 0.0 + z * at(self.sigma, p)
 
 
 class SensorArrays(PerPoint):
@@ -142,8 +142,9 @@ class SensorArrays(PerPoint):
         self.AY = pair(*([r.zero_angle_rad[j] for r in rigs] for j in (0, 1)))
         self.SY = pair(*([float(r.enc_sign[j]) for r in rigs] for j in (0, 1)))
         self.CPR = pair(*([r._counts_per_rad[j] for r in rigs] for j in (0, 1)))
-        self.OFF = np.array([[float(r.zero_counts[0]) for r in rigs],
-                             [float(r.zero_counts[1]) for r in rigs], [0.0] * n, [0.0] * n])
+        self.OFF = constant(np.array([[float(r.zero_counts[0]) for r in rigs],
+                                      [float(r.zero_counts[1]) for r in rigs],
+                                      [0.0] * n, [0.0] * n]))
         self.KS = pair([s.k_tail for s in sensors], [s.k_main for s in sensors])
         self.ST = pair(*([float(r.tacho_sign[j]) for r in rigs] for j in (0, 1)))
         self.IT = pair(*([r._per_tacho[j] for r in rigs] for j in (0, 1)))
@@ -178,13 +179,15 @@ class SensorArrays(PerPoint):
             if self.NEAR.any():
                 self._exact(x, noise, out)
         _add(out, self.OFF, out)             # + zero counts; also makes a -0.0 count 0.0
-        np.clip(out[2:4], -INT16_MAX, INT16_MAX, out=out[2:4])
+        tacho = out[2:4]
+        np.maximum(tacho, -INT16_MAX, out=tacho)  # the int16 clamp
+        np.minimum(tacho, INT16_MAX, out=tacho)
 
     def _exact(self, x: np.ndarray, noise: NoiseStreams, out: np.ndarray) -> None:
         for j, p in zip(*np.nonzero(self.NEAR)):
             j, p = int(j), int(p)
-            w = float(self.KS[j, p]) * float(x[4 + j, p]) + noise.exact(j, p)
-            out[2 + j, p] = float(round(float(self.ST[j, p]) * w * float(self.IT[j, p])))
+            w = at(self.KS, j, p) * float(x[4 + j, p]) + noise.exact(j, p)
+            out[2 + j, p] = float(round(at(self.ST, j, p) * w * at(self.IT, j, p)))
             self.exact_readings += 1
 
 
@@ -252,7 +255,8 @@ class Quantiser(PerPoint):
         _mul(u, 1000.0, out)
         np.rint(out, out)
         _add(out, 0.0, out)
-        np.clip(out, self.NLIM, self.LIM, out=out)
+        np.maximum(out, self.NLIM, out=out)
+        np.minimum(out, self.LIM, out=out)
         np.isnan(out, self.NAN)
         if self.NAN.any():
             np.copyto(out, 0.0, where=self.NAN)

@@ -380,3 +380,19 @@ def test_batch_key_separates_code_paths_only():
                                          "controller"):
         simulate_batch([base, other[0]])
     assert simulate_batch([]) == []
+
+
+def test_exact_metrics_hand_over_every_points_blocks_in_chunks():
+    """Past the first 64 points (the chunks the full blocks are handed over in) each point's
+    report is still hil simulate's exactly; the default metrics agree with the exact ones."""
+    cfgs = [load(SIM1, "scenario.duration_s=1.1", f"scenario.seed={s}",
+                 f"controller.gamma={8 + s / 10}") for s in range(70)]
+    exact = simulate_batch(cfgs, [(0.2, 1.05)], exact_metrics=True)
+    fast = simulate_batch(cfgs, [(0.2, 1.05)])
+    for i in (0, 63, 64, 69):
+        assert exact[i] == scalar(cfgs[i], [(0.2, 1.05)])[0]
+    for e, f in zip(exact, fast):
+        a, b = flat(e), flat(f)
+        assert a.keys() == b.keys()
+        assert all(b[k] == pytest.approx(v, rel=1e-12) for k, v in a.items()
+                   if isinstance(v, float))
