@@ -4,9 +4,11 @@ An **engine** runs a list of configs and gives, per point in order, what ``hil s
 --json`` reports plus ``failed`` (the reason, or ``None``) and ``ticks`` (reached):
 ``simulate_batch(cfgs, windows)``. ``batch`` is ``hil.batch`` (the points of one
 ``batch_key`` evaluated together as arrays) where it is installed; ``scalar`` runs
-``hil.simulate.simulate`` once per point. Both give the same rows (tests/test_sweep.py).
+``hil.simulate.simulate`` once per point. Both give the same rows, to the last bit
+(tests/test_sweep.py).
 
-Points are grouped by the engine's ``batch_key`` and cut into **chunks**; a chunk is one task.
+Points are grouped by the batch simulator's ``batch_key`` and cut into **chunks**
+(:func:`plan`); a chunk is one task.
 :class:`LocalPool` runs the tasks in worker processes on this machine (or in this process with
 one job); :class:`DaskCluster` submits them to a running ``distributed`` scheduler. Either
 yields each chunk's results as it finishes, in any order.
@@ -15,6 +17,7 @@ yields each chunk's results as it finishes, in any order.
 from __future__ import annotations
 
 import contextlib
+import functools
 import importlib
 import math
 import os
@@ -26,8 +29,8 @@ from hil.config import Config
 from hil.errors import RunError, UsageError
 
 __all__ = ["Engine", "engine", "engine_names", "scalar_simulate_batch", "scalar_batch_key",
-           "run_chunk", "make_chunks", "default_chunk", "LocalPool", "DaskCluster",
-           "available_cpus"]
+           "run_chunk", "Task", "plan", "BATCH_MIN", "BATCH_MAX", "SCALAR_MAX", "LocalPool",
+           "DaskCluster", "available_cpus"]
 
 
 def scalar_simulate_batch(cfgs: Sequence[Config],
@@ -75,15 +78,11 @@ class Engine:
         ``(cfgs, windows) -> list of dict`` (see the module's docstring).
     batch_key : callable
         ``cfg -> tuple``: points of equal keys may run in one call.
-    max_chunk : int
-        The most points a chunk holds by default: a batch simulator gains per point with
-        the batch's size, the scalar one does not (small chunks balance the workers).
     """
 
     name: str
     simulate_batch: Callable[..., list[dict]]
     batch_key: Callable[[Config], tuple]
-    max_chunk: int
 
 
 def engine_names() -> list[str]:
@@ -106,14 +105,17 @@ def engine(name: str | None = None) -> Engine:
     if name is None:
         name = engine_names()[0]
     if name == "scalar":
-        return Engine("scalar", scalar_simulate_batch, scalar_batch_key, 4)
+        return Engine("scalar", scalar_simulate_batch, scalar_batch_key)
     if name == "batch":
         try:
             batch = importlib.import_module("hil.batch")
         except ImportError:
             raise UsageError("--engine batch: the batch simulator (hil.batch) is not in this "
                              "installation; use --engine scalar") from None
-        return Engine("batch", batch.simulate_batch, batch.batch_key, 256)
+        # exact_metrics: each report is hil simulate's to the last bit (the sums folded in
+        # its blocks), so a row and its re-run command agree exactly whichever engine ran it.
+        return Engine("batch", functools.partial(batch.simulate_batch, exact_metrics=True),
+                      batch.batch_key)
     raise UsageError(f"--engine {name}: expected one of {', '.join(engine_names())}")
 
 
@@ -127,23 +129,81 @@ def run_chunk(engine_name: str, cfgs: Sequence[Config],
     return results
 
 
-def default_chunk(points: int, workers: int, max_chunk: int) -> int:
-    """Points per chunk: about four chunks per worker (so the last ones balance), at most
-    ``max_chunk``, at least one."""
-    return max(1, min(max_chunk, math.ceil(points / (4 * max(1, workers)))))
+BATCH_MIN = 10
+"""Fewest points a chunk hands the batch simulator when the engine is chosen for the sweep
+(``--engine auto``): below, one point at a time is cheaper. Measured on paper_sim1 (60 s, CPU
+time): a batch costs about 13.5 s per chunk (numpy's cost per call, paid every tick, whatever
+the batch's size) plus 0.09 s per point; the scalar loop 1.5 s per point; they cross near 10."""
+
+BATCH_MAX = 1000
+"""Most points of one batch chunk by default: past a few hundred the fixed cost is paid off
+(0.10 s per point at 1000), and its memory is about 100 MB (the exact metrics' blocks)."""
+
+SCALAR_MAX = 4
+"""Most points of one scalar chunk by default: each costs the same, small chunks balance."""
 
 
-def make_chunks(cfgs: Sequence[Config], indices: Sequence[int], key: Callable[[Config], tuple],
-                size: int) -> list[list[int]]:
-    """``indices`` (into ``cfgs``) grouped by ``key`` (groups in order of first appearance,
-    points in their order) and cut into chunks of at most ``size``."""
+@dataclass(frozen=True)
+class Task:
+    """One chunk: the engine that runs it and its points (indices into the configs)."""
+
+    engine: str
+    points: list[int]
+
+
+def plan(cfgs: Sequence[Config], indices: Sequence[int], workers: int,
+         choice: str = "auto", chunk: int | None = None) -> list[Task]:
+    """The tasks that run ``indices`` (into ``cfgs``) on ``workers`` workers.
+
+    Parameters
+    ----------
+    cfgs : sequence of Config
+        Every point's config.
+    indices : sequence of int
+        The points to run.
+    workers : int
+        Workers that will run the tasks (sizes the chunks).
+    choice : str
+        ``auto``: the batch simulator where installed, for every chunk of at least
+        :data:`BATCH_MIN` points, one point at a time for smaller ones (the rows are the
+        same); ``batch`` or ``scalar``: that engine for every chunk.
+    chunk : int, optional
+        Points per chunk; by default the batch's chunks split each group evenly over the
+        workers (one round: its cost per chunk is mostly fixed), at most :data:`BATCH_MAX`,
+        and the scalar's are about four per worker, at most :data:`SCALAR_MAX`.
+
+    Returns
+    -------
+    list of Task
+        Grouped by the batch simulator's ``batch_key`` (groups in order of first
+        appearance, points in their order).
+    """
+    workers = max(1, workers)
+    has_batch = "batch" in engine_names()
+    if choice == "batch" and not has_batch:
+        engine("batch")  # raises the UsageError that says so
+    if choice == "scalar" or not has_batch:
+        return _cut("scalar", list(indices), chunk or _scalar_size(len(indices), workers))
+    key = engine("batch").batch_key
     groups: dict[tuple, list[int]] = {}
     for i in indices:
         groups.setdefault(key(cfgs[i]), []).append(i)
-    out = []
+    tasks: list[Task] = []
     for members in groups.values():
-        out += [members[j:j + size] for j in range(0, len(members), size)]
-    return out
+        size = chunk or min(BATCH_MAX, math.ceil(len(members) / workers))
+        if choice == "auto" and size < BATCH_MIN:
+            tasks += _cut("scalar", members, chunk or _scalar_size(len(members), workers))
+        else:
+            tasks += _cut("batch", members, size)
+    return tasks
+
+
+def _scalar_size(points: int, workers: int) -> int:
+    return max(1, min(SCALAR_MAX, math.ceil(points / (4 * workers))))
+
+
+def _cut(name: str, members: list[int], size: int) -> list[Task]:
+    return [Task(name, members[j:j + size]) for j in range(0, len(members), size)]
 
 
 def available_cpus() -> int:
@@ -188,27 +248,27 @@ class LocalPool:
         """What runs the chunks, for the progress line."""
         return "this process" if self.jobs == 1 else f"{self.jobs} local worker processes"
 
-    def run(self, engine_name: str, cfgs: Sequence[Config], chunks: Sequence[list[int]],
+    def run(self, cfgs: Sequence[Config], tasks: Sequence[Task],
             windows: Sequence[tuple[float, float]]) -> Iterator[Done]:
-        """Yield each chunk's ``(indices, results)`` as it finishes."""
-        if self.jobs == 1 or len(chunks) <= 1:
-            for c in chunks:
-                yield c, run_chunk(engine_name, [cfgs[i] for i in c], windows)
+        """Yield each task's ``(indices, results)`` as it finishes."""
+        if self.jobs == 1 or len(tasks) <= 1:
+            for t in tasks:
+                yield t.points, run_chunk(t.engine, [cfgs[i] for i in t.points], windows)
             return
         import multiprocessing
         from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
-        self._pool = ProcessPoolExecutor(min(self.jobs, len(chunks)),
+        self._pool = ProcessPoolExecutor(min(self.jobs, len(tasks)),
                                          mp_context=multiprocessing.get_context("spawn"),
                                          initializer=_worker_init)
         try:
-            pending = {self._pool.submit(run_chunk, engine_name, [cfgs[i] for i in c],
-                                         list(windows)): c for c in chunks}
+            pending = {self._pool.submit(run_chunk, t.engine, [cfgs[i] for i in t.points],
+                                         list(windows)): t.points for t in tasks}
             while pending:
                 done, _ = wait(pending, return_when=FIRST_COMPLETED)
                 for fut in done:
-                    c = pending.pop(fut)
-                    yield c, _result(fut)
+                    points = pending.pop(fut)
+                    yield points, _result(fut)
         finally:
             self.close()
 
@@ -282,16 +342,16 @@ class DaskCluster:
             self._description = f"the Dask scheduler at {self.address} ({self.workers} workers)"
         return self._description
 
-    def run(self, engine_name: str, cfgs: Sequence[Config], chunks: Sequence[list[int]],
+    def run(self, cfgs: Sequence[Config], tasks: Sequence[Task],
             windows: Sequence[tuple[float, float]]) -> Iterator[Done]:
-        """Submit every chunk and yield each one's ``(indices, results)`` as it finishes."""
+        """Submit every task and yield each one's ``(indices, results)`` as it finishes."""
         from distributed import as_completed
 
         index = {}
-        for c in chunks:
-            fut = self.client.submit(run_chunk, engine_name, [cfgs[i] for i in c],
+        for t in tasks:
+            fut = self.client.submit(run_chunk, t.engine, [cfgs[i] for i in t.points],
                                      list(windows), pure=False)
-            index[fut.key] = c
+            index[fut.key] = t.points
             self._futures.append(fut)
         try:
             for fut in as_completed(self._futures):

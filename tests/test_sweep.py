@@ -12,7 +12,6 @@ import contextlib
 import csv
 import io
 import json
-import math
 import os
 import shlex
 import signal
@@ -23,14 +22,18 @@ from pathlib import Path
 
 import pytest
 
+from hil import sweep_exec
 from hil.build import load_config
 from hil.cli import main
 from hil.commands.sweep import Progress
 from hil.errors import UsageError
 from hil.sweep_exec import (
+    BATCH_MAX,
+    BATCH_MIN,
+    SCALAR_MAX,
     Engine,
     engine_names,
-    make_chunks,
+    plan,
     run_chunk,
     scalar_simulate_batch,
 )
@@ -161,7 +164,7 @@ def test_bad_command_lines_are_exit_2_before_anything_runs(tmp_path, monkeypatch
 
 def test_every_point_is_checked_before_anything_runs(tmp_path, monkeypatch):
     ran = []
-    monkeypatch.setattr("hil.sweep_exec.run_chunk", lambda *a: ran.append(a))
+    monkeypatch.setattr(sweep_exec, "run_chunk", lambda *a: ran.append(a))
     out = tmp_path / "r.csv"
     code, _, err = cli("sweep", SIM1, *SHORT, "--grid", "controller.gamma=5,10,600", "--jobs",
                        "1", "-o", str(out))
@@ -294,36 +297,65 @@ def test_points_are_grouped_by_batch_key_and_chunked(monkeypatch):
         calls.append(len(cfgs))
         return scalar_simulate_batch(cfgs, windows)
 
-    fake = Engine("batch", fake_batch, lambda c: (c["controller.disturbance_observer"],), 256)
-    monkeypatch.setattr("hil.sweep_exec.engine", lambda name=None: fake)
+    fake = Engine("batch", fake_batch, lambda c: (c["controller.disturbance_observer"],))
+    real = sweep_exec.engine
+    monkeypatch.setattr(sweep_exec, "engine",
+                        lambda name=None: fake if name == "batch" else real(name))
+    monkeypatch.setattr(sweep_exec, "engine_names", lambda: ["batch", "scalar"])
     args = ["--grid", "controller.disturbance_observer=true,false", "--grid",
-            "controller.gamma=5,10,20", "--jobs", "1", "--chunk", "2"]
-    batched = sweep_json(*args)
+            "controller.gamma=5,10,20", "--jobs", "1"]
+    batched = sweep_json(*args, "--engine", "batch", "--chunk", "2")
     assert calls == [2, 1, 2, 1]  # per key: 3 points in chunks of 2
+    assert batched["engine"] == "batch"
     monkeypatch.undo()
     scalar = sweep_json(*args, "--engine", "scalar")
     assert batched["rows"] == scalar["rows"]
 
-    cfgs = [load_config(SIM1, [f"controller.integrator={v}"]) for v in ("true", "false") * 3]
-    chunks = make_chunks(cfgs, range(6), lambda c: (c["controller.integrator"],), 2)
-    assert chunks == [[0, 2], [4], [1, 3], [5]]
+
+def test_the_plan_gives_big_batches_and_small_scalar_chunks(monkeypatch):
+    real = sweep_exec.engine
+    fake = Engine("batch", scalar_simulate_batch, lambda c: (c["controller.integrator"],))
+    monkeypatch.setattr(sweep_exec, "engine",
+                        lambda name=None: fake if name == "batch" else real(name))
+    monkeypatch.setattr(sweep_exec, "engine_names", lambda: ["batch", "scalar"])
+    big = BATCH_MAX + 200
+    cfgs = [load_config(SIM1, ["controller.integrator=true"])] * big \
+        + [load_config(SIM1, ["controller.integrator=false"])] * 6
+    idx = list(range(big + 6))
+
+    def shape(tasks):
+        return [(t.engine, len(t.points)) for t in tasks]
+
+    # The big group: split evenly over the workers, at most BATCH_MAX a task; the small one
+    # runs a point at a time, in chunks that balance.
+    assert shape(plan(cfgs, idx, 1)) == [("batch", BATCH_MAX), ("batch", 200),
+                                         ("scalar", 2), ("scalar", 2), ("scalar", 2)]
+    assert shape(plan(cfgs, idx, 4)) == [("batch", big // 4)] * 4 + [("scalar", 1)] * 6
+    # big / 1000 points a worker: below BATCH_MIN, one point at a time, ~4 chunks a worker
+    assert shape(plan(cfgs, idx, 1000)) == [("scalar", 1)] * (big + 6)
+    assert shape(plan(cfgs, idx, 1000, "batch")) == [("batch", 2)] * (big // 2) \
+        + [("batch", 1)] * 6
+    assert shape(plan(cfgs, idx, 1, "scalar")) == [("scalar", SCALAR_MAX)] * \
+        ((big + 6) // SCALAR_MAX) + [("scalar", (big + 6) % SCALAR_MAX)] * \
+        bool((big + 6) % SCALAR_MAX)
+    assert shape(plan(cfgs, idx, 2, chunk=300)) == [("batch", 300)] * 4 + [("batch", 6)]
+    assert [t.points for t in plan(cfgs, [0, big, 1, big + 1], 1, "batch")] == \
+        [[0, 1], [big, big + 1]]
+    assert BATCH_MIN > 1
 
 
 @pytest.mark.skipif("batch" not in engine_names(), reason="the batch simulator (hil.batch) "
-                    "is not in the tree yet")
+                    "is not in the tree")
 def test_the_batch_and_the_scalar_simulator_give_the_same_rows():
-    args = ["--grid", "controller.gamma=5,20", "--vary", "main.a=±10%", "--n", "3",
-            "--window", "0.1:0.4", "--jobs", "1"]
-    batch = sweep_json(*args, "--engine", "batch")["rows"]
-    scalar = sweep_json(*args, "--engine", "scalar")["rows"]
-    metrics = set(metric_columns([(0.1, 0.4)]))
-    for b, s in zip(batch, scalar):
-        assert {k: v for k, v in b.items() if k not in metrics} == \
-            {k: v for k, v in s.items() if k not in metrics}
-        for c in metrics:
-            # the batch simulator's promise: each point's metrics as hil simulate's to 0.01°
-            tol = 0.01 if c.endswith("_deg") else 0.01 * 0.4 if c.endswith("_deg_s") else 0.0
-            assert math.isclose(b[c], s[c], rel_tol=0, abs_tol=tol), (c, b[c], s[c])
+    # Two batch keys (observer on and off), perturbed plants, a window, a failing point.
+    args = ["--grid", "controller.disturbance_observer=true,false", "--grid",
+            "limits.rate_deg_s=400,20", "--vary", "main.a=±10%", "--vary", "l_cb=±5%", "--n",
+            "3", "--window", "0.1:0.4", "--jobs", "1"]
+    batch = sweep_json(*args, "--engine", "batch")
+    scalar = sweep_json(*args, "--engine", "scalar")
+    assert batch["engine"] == "batch" and scalar["engine"] == "scalar"
+    assert batch["rows"] == scalar["rows"] and len(batch["rows"]) == 12
+    assert 0 < batch["failed"] < 12  # both kinds of row are compared
 
 
 def test_run_chunk_is_what_a_worker_runs():

@@ -71,11 +71,14 @@ def add_parser(sub) -> None:
                    help="run the chunks on the Dask scheduler at ADDRESS (tcp://HOST:8786; "
                    "the cluster extra)")
     p.add_argument("--chunk", type=int, default=None, metavar="N",
-                   help="points per task (default: about 4 tasks per worker, at most 256 for "
-                   "the batch simulator, 4 for the scalar one)")
-    p.add_argument("--engine", choices=("batch", "scalar"), default=None,
-                   help="the simulator: batch (points together, as arrays; the default where "
-                   "installed) or scalar (hil simulate's loop, one point at a time)")
+                   help="points per task (default: the batch simulator's points split evenly "
+                   "over the workers, at most 256 a task; the scalar's about 4 tasks per "
+                   "worker, at most 4 points)")
+    p.add_argument("--engine", choices=("auto", "batch", "scalar"), default="auto",
+                   help="the simulator: batch (the points of a task together, as arrays), "
+                   "scalar (hil simulate's loop, one point at a time), or auto (the default: "
+                   "batch for tasks of 10 points or more, where installed). The rows are the "
+                   "same")
     p.add_argument("--metric", default=DEFAULT_METRIC, metavar="NAME",
                    help=f"rank the points by this column, lower is better (default "
                    f"{DEFAULT_METRIC}; overall. may be left out: pitch.max_abs_err_deg)")
@@ -151,6 +154,28 @@ def _whole_rows():
             raise KeyboardInterrupt(signal.Signals(caught[0]).name)
 
 
+def _describe(tasks) -> str:
+    """``3 batch tasks of up to 128 points, 2 scalar tasks of up to 4``."""
+    parts = []
+    for name in ("batch", "scalar"):
+        sizes = [len(t.points) for t in tasks if t.engine == name]
+        if sizes:
+            parts.append(f"{len(sizes)} {name} task{'s' if len(sizes) > 1 else ''} of up to "
+                         f"{max(sizes)} point{'s' if max(sizes) > 1 else ''}")
+    return ", ".join(parts)
+
+
+def _finite(v):
+    """``v`` with every NaN or infinity as ``None`` (JSON has neither)."""
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    if isinstance(v, dict):
+        return {k: _finite(x) for k, x in v.items()}
+    if isinstance(v, list):
+        return [_finite(x) for x in v]
+    return v
+
+
 def _clock(seconds: float) -> str:
     s = int(round(seconds))
     h, rest = divmod(s, 3600)
@@ -220,7 +245,7 @@ def _executor(args):
 def run(args) -> int:
     """Check everything, run the points not yet in the results file, summarise."""
     from hil.build import load_config
-    from hil.sweep_exec import default_chunk, engine, make_chunks
+    from hil.sweep_exec import engine, plan
     from hil.sweep_points import load_points, make_points, rerun_command, sweep_id
     from hil.sweep_store import FORMATS, flatten, open_results
 
@@ -246,7 +271,8 @@ def run(args) -> int:
     if not Path(args.config).is_file():
         raise UsageError(f"{args.config}: a sweep reads its config once per point; give a "
                          "regular file")
-    eng = engine(args.engine)
+    if args.engine != "auto":
+        engine(args.engine)  # there, or the UsageError that says it is not
 
     base = load_config(args.config, args.overrides)
     points = make_points(spec, base)
@@ -263,19 +289,18 @@ def run(args) -> int:
         finished = {r["point"] for r in rows}
         todo = [p.index for p in points if p.id not in finished]
         resumed = len(points) - len(todo)
-        size = args.chunk or default_chunk(len(todo), executor.workers, eng.max_chunk)
-        chunks = make_chunks(cfgs, todo, eng.batch_key, size)
+        tasks = plan(cfgs, todo, executor.workers, args.engine, args.chunk)
+        engines = "+".join(sorted({t.engine for t in tasks})) or "none"
         print(f"hil sweep: {len(points)} points of {base.name}"
               + (f", {resumed} already in {store.path}" if resumed and store else "")
-              + (f"; running {len(todo)} in {len(chunks)} chunks of up to {size} on "
-                 f"{executor.describe()} ({eng.name} simulator)" if todo else
-                 "; nothing left to run"), file=sys.stderr, flush=True)
+              + (f"; running {len(todo)} in {_describe(tasks)} on {executor.describe()}"
+                 if todo else "; nothing left to run"), file=sys.stderr, flush=True)
         progress = Progress(sys.stderr, len(points), resumed)
         ran = 0
         t0 = time.perf_counter()
         try:
             with stop_signals():
-                for idxs, results in executor.run(eng.name, cfgs, chunks, windows):
+                for idxs, results in executor.run(cfgs, tasks, windows):
                     new = []
                     for i, res in zip(idxs, results):
                         p = points[i]
@@ -307,7 +332,7 @@ def run(args) -> int:
             store.close()
 
     rows = sorted(rows, key=lambda r: r["index"])
-    _summary(args, rows, metric, store, ran, wall, eng.name, executor.describe(), sid)
+    _summary(args, rows, metric, store, ran, wall, engines, executor.describe(), sid)
     if plot_kind is not None:
         from hil.sweep_plot import plot_heatmap, plot_histogram
 
@@ -329,10 +354,10 @@ def _summary(args, rows, metric, store, ran, wall, engine_name, where, sid) -> N
     failed = [r for r in rows if r["failed"]]
     rate = ran / wall * 60.0 if wall > 0 and ran else None
     if args.json:
-        json.dump({"sweep": sid, "results": str(store.path) if store is not None else None,
+        json.dump(_finite({"sweep": sid, "results": str(store.path) if store is not None else None,
                    "engine": engine_name, "executor": where, "points": len(rows), "ran": ran,
                    "resumed": len(rows) - ran, "failed": len(failed), "wall_s": wall,
-                   "points_per_min": rate, "metric": metric, "best": best, "rows": rows},
+                   "points_per_min": rate, "metric": metric, "best": best, "rows": rows}),
                   sys.stdout, allow_nan=False, default=str)
         sys.stdout.write("\n")
         return
@@ -341,9 +366,9 @@ def _summary(args, rows, metric, store, ran, wall, engine_name, where, sid) -> N
     print(head + (f"; results in {store.path}" if store is not None else
                   " (no -o: pass -o FILE.csv to keep every row and resume)"))
     if ok:
-        values = sorted(r[metric] for r in ok)
-        q = [values[min(len(values) - 1, math.floor(f * (len(values) - 1)))]
-             for f in (0.0, 0.5, 0.95, 1.0)]
+        import numpy as np
+
+        q = [float(v) for v in np.percentile([r[metric] for r in ok], [0, 50, 95, 100])]
         print(f"{metric} over the {len(ok)} completed points: min {q[0]:.4g}, median "
               f"{q[1]:.4g}, p95 {q[2]:.4g}, max {q[3]:.4g}")
         print(f"best {len(best)} by {metric} (lower is better):")
