@@ -132,12 +132,13 @@ def run_chunk(engine_name: str, cfgs: Sequence[Config],
 BATCH_MIN = 10
 """Fewest points a chunk hands the batch simulator when the engine is chosen for the sweep
 (``--engine auto``): below, one point at a time is cheaper. Measured on paper_sim1 (60 s, CPU
-time): a batch costs about 13.5 s per chunk (numpy's cost per call, paid every tick, whatever
-the batch's size) plus 0.09 s per point; the scalar loop 1.5 s per point; they cross near 10."""
+time, docs/sweeps.md): a batch costs about 16 s a chunk (numpy's cost per call, paid every
+tick whatever the batch's size) plus 0.05 s a point; the scalar loop 1.75 s a point; they
+cross near 10 points."""
 
 BATCH_MAX = 1000
-"""Most points of one batch chunk by default: past a few hundred the fixed cost is paid off
-(0.10 s per point at 1000), and its memory is about 100 MB (the exact metrics' blocks)."""
+"""Most points of one batch chunk by default: at 1000 the fixed cost is paid off (0.063 s a
+point), and the process holds about 160 MiB (the exact metrics' blocks, 116 MiB of it)."""
 
 SCALAR_MAX = 4
 """Most points of one scalar chunk by default: each costs the same, small chunks balance."""

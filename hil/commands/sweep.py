@@ -11,7 +11,6 @@ every finished point: rerun to resume).
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import json
 import math
@@ -44,8 +43,7 @@ def add_parser(sub) -> None:
         "before anything runs; each gives one results row (the report's metrics, the failure "
         "reason, the overrides, the hil simulate command that re-runs it). Rerun with the "
         "same -o to resume. Exit 0 ran, 2 bad usage or point, 1 the sweep could not go on, "
-        "130 interrupted (resumable). docs/sweeps.md has a worked example.",
-        formatter_class=argparse.RawDescriptionHelpFormatter)
+        "130 interrupted (resumable). docs/sweeps.md has a worked example.")
     add_config_args(p)
     p.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2,...",
                    help="sweep KEY over these values (repeatable: the grids' product); list "
