@@ -464,11 +464,13 @@ def test_the_progress_line_shows_rate_and_eta_on_a_terminal_only():
     tty = _Tty()
     p = Progress(tty, total=100, resumed=10)
     assert p.line(30, 2, now=p.t0 + 60.0) == "40/100 points, 30.0/min, ETA 2:00, 2 failed"
-    assert p.line(0, 0, now=p.t0 + 1.0) == "10/100 points, 0.0/min, ETA --:--"
+    assert p.line(0, 0, now=p.t0 + 1.0) == "10/100 points, --/min, ETA --:--"
     p.update(5, 0)
+    p.update(6, 1)
     p.close()
-    assert tty.getvalue().startswith("\r10") is False and tty.getvalue().endswith("\n")
-    assert "15/100 points" in tty.getvalue()
+    first, second = tty.getvalue().split("\r")[1:]
+    assert first.startswith("15/100 points, ") and second.startswith("16/100 points, ")
+    assert second.endswith(", 1 failed\n") and len(first) <= len(second.rstrip("\n"))
     pipe = io.StringIO()
     q = Progress(pipe, total=5, resumed=0)
     q.update(1, 0)

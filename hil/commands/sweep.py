@@ -116,7 +116,8 @@ class Progress:
         rate = done / elapsed * 60.0 if elapsed > 0 and done else 0.0
         left = self.total - self.resumed - done
         eta = _clock(left / (rate / 60.0)) if rate > 0 else "--:--"
-        return (f"{self.resumed + done}/{self.total} points, {rate:.1f}/min, ETA {eta}"
+        shown = f"{rate:.1f}" if rate > 0 else "--"
+        return (f"{self.resumed + done}/{self.total} points, {shown}/min, ETA {eta}"
                 + (f", {failed} failed" if failed else ""))
 
     def update(self, done: int, failed: int) -> None:
@@ -296,6 +297,8 @@ def run(args) -> int:
         progress = Progress(sys.stderr, len(points), resumed)
         ran = 0
         t0 = time.perf_counter()
+        if todo:
+            progress.update(0, sum(1 for r in rows if r["failed"]))
         try:
             with stop_signals():
                 for idxs, results in executor.run(cfgs, tasks, windows):
