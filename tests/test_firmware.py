@@ -405,6 +405,7 @@ def test_hil_probe_bump_passes_against_the_c_device_serving_an_exported_plant(br
     (["--plant"], "--plant needs a value"),
     (["--plant", "integrator", "--params", "p.txt"], "takes no --params"),
     (["--rt-priority", "high"], "--rt-priority high: expected an integer within 0..99"),
+    (["--cpu-latency-us", "-2"], "--cpu-latency-us -2: expected -1 (no request) or an integer"),
 ])
 def test_host_build_usage_mistakes_are_one_line_and_exit_2(argv, message):
     proc = subprocess.run(host_argv("emulate", *argv), capture_output=True, text=True,

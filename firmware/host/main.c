@@ -34,7 +34,9 @@
 #include <time.h>
 #include <unistd.h>
 #ifdef __linux__
+#include <sys/epoll.h>
 #include <sys/prctl.h>
+#include <sys/timerfd.h>
 #endif
 
 #include "hal.h"
@@ -48,8 +50,18 @@
 #define DEVICE_UID 0x54534f484d525454ull   /* "TTRMHOST" read as a little-endian u64 */
 #define FIRMWARE_VERSION ((0u << 16) | (1u << 8) | 0u)
 #define TX_BUFFER 16384
-#define DEADLINE_SPIN_US 200  /* poll, not sleep, this close to a tick (a sleep wakes late) */
+/* How long before a tick the loop stops sleeping and polls (µs): where idle CPUs may halt, a
+ * sleep wakes late (a halted virtual CPU: a median 80 µs, at times ms). Where they poll (our
+ * 0 µs CPU latency request holds) it sleeps to the tick: it then wakes within 100 µs 99 times
+ * in 100 at load 3 to 5, and a SCHED_FIFO spin would keep its CPU from the normal-priority
+ * kernel worker that carries the host's COMMAND, which arrives in just that window (measured
+ * at load 3 to 5, two 60 s runs each: the host's p99 sample lateness 180-200 µs without the
+ * spin, 450-720 µs with it). As hil emulate chooses its spin by the same rule. */
+#define DEADLINE_SPIN_US 200
+static int64_t deadline_spin_us = DEADLINE_SPIN_US;
 #define DEFAULT_RT_PRIORITY 50
+#define DEFAULT_CPU_LATENCY_US 0  /* runtime.cpu_latency_us's default, as hil emulate asks */
+#define RX_BUFFER 4096
 
 /* --- the HAL ---------------------------------------------------------------------------- */
 
@@ -122,10 +134,29 @@ void hal_outputs_start(void)
     plant.reset(plant.self);  /* the scenario starts at every ARM (§7.3) */
 }
 
+/* Receiving. The pty is read only once the wait said it has bytes (rx_ready), one read of up
+ * to RX_BUFFER, which the core then drains: hal_serial_read never calls read() on an empty
+ * pty. On Linux a read (or a poll) that finds a pty empty waits for the kernel worker that
+ * carries the host's bytes to finish (n_tty's tty_buffer_flush_work); that worker runs at
+ * normal priority, so under load a SCHED_FIFO device would wait for it behind every busy
+ * process, for milliseconds (measured at load 2: 1 empty read in 1700 took 0.2 to 4.8 ms, and
+ * about half of the device's clock slips came from them). */
+static uint8_t rx[RX_BUFFER];
+static size_t rx_len, rx_pos;
+static int rx_ready;            /* the pty has bytes that were not read yet */
+
 size_t hal_serial_read(uint8_t *buf, size_t cap)
 {
-    ssize_t n = read(master_fd, buf, cap);
-    return n > 0 ? (size_t)n : 0;  /* EAGAIN: nothing; EIO cannot happen while we hold the slave */
+    if (rx_pos == rx_len && rx_ready) {
+        ssize_t n = read(master_fd, rx, sizeof rx);
+        rx_pos = 0;
+        rx_len = n > 0 ? (size_t)n : 0;  /* EIO cannot happen while we hold the slave */
+        rx_ready = rx_len == sizeof rx;  /* a full buffer: more may be waiting */
+    }
+    size_t n = rx_len - rx_pos < cap ? rx_len - rx_pos : cap;
+    memcpy(buf, rx + rx_pos, n);
+    rx_pos += n;
+    return n;
 }
 
 void hal_serial_write(const uint8_t *data, size_t n)
@@ -182,7 +213,7 @@ static int usage(const char *fmt, const char *arg)
     fprintf(stderr, PROG ": ");
     fprintf(stderr, fmt, arg);
     fprintf(stderr, " (usage: " PROG " [--pty] [--lockstep | --free-run] [--plant trms|integrator]"
-                    " [--params FILE] [--rt-priority N])\n");
+                    " [--params FILE] [--rt-priority N] [--cpu-latency-us N])\n");
     return 2;
 }
 
@@ -212,15 +243,101 @@ static int open_pty(void)
     return slave;
 }
 
+#ifdef __linux__
+/* Waiting, on Linux: epoll, edge-triggered on the pty, so that no poll of an empty pty waits
+ * for the kernel worker (see hal_serial_read); a timerfd wakes the loop deadline_spin_us
+ * before a tick, and from there epoll is polled without sleeping until the tick. */
+static int epoll_fd = -1, timer_fd = -1;
+
+static int wait_setup(void)
+{
+    struct epoll_event ev;
+    epoll_fd = epoll_create1(EPOLL_CLOEXEC);
+    timer_fd = timerfd_create(CLOCK_MONOTONIC, TFD_NONBLOCK | TFD_CLOEXEC);
+    if (epoll_fd < 0 || timer_fd < 0)
+        return -1;
+    memset(&ev, 0, sizeof ev);
+    ev.events = EPOLLIN | EPOLLET;
+    ev.data.fd = master_fd;
+    if (epoll_ctl(epoll_fd, EPOLL_CTL_ADD, master_fd, &ev) != 0)
+        return -1;
+    ev.events = EPOLLIN;
+    ev.data.fd = stop_pipe[0];
+    if (epoll_ctl(epoll_fd, EPOLL_CTL_ADD, stop_pipe[0], &ev) != 0)
+        return -1;
+    ev.data.fd = timer_fd;
+    return epoll_ctl(epoll_fd, EPOLL_CTL_ADD, timer_fd, &ev);
+}
+
+static void wait_close(void)
+{
+    close(epoll_fd);
+    close(timer_fd);
+}
+
+/* Wake at due_us (CLOCK_MONOTONIC µs), or never (due_us < 0). */
+static void timer_at(int64_t due_us)
+{
+    struct itimerspec at;
+    memset(&at, 0, sizeof at);
+    if (due_us >= 0) {
+        at.it_value.tv_sec = (time_t)(due_us / 1000000);
+        at.it_value.tv_nsec = (long)(due_us % 1000000) * 1000;
+        if (at.it_value.tv_sec == 0 && at.it_value.tv_nsec == 0)
+            at.it_value.tv_nsec = 1;  /* 0 would disarm it */
+    }
+    timerfd_settime(timer_fd, TFD_TIMER_ABSTIME, &at, NULL);
+}
+
 /* Wait for input, a stop request or the deadline. Returns 1 to stop. */
+static int wait_event(void)
+{
+    struct epoll_event ev[4];
+    int spin = 0;
+    if (rx_ready)
+        return 0;  /* bytes left from a full read */
+    if (has_deadline) {
+        if (hal_now_us() >= deadline_us)
+            return 0;
+        spin = deadline_us - hal_now_us() <= deadline_spin_us;
+        timer_at(spin ? -1 : deadline_us - deadline_spin_us);
+    } else {
+        timer_at(-1);
+    }
+    for (;;) {
+        int n = epoll_wait(epoll_fd, ev, 4, spin ? 0 : -1);
+        if (n < 0 && errno != EINTR)
+            return 1;
+        for (int i = 0; i < n; i++) {
+            if (ev[i].data.fd == stop_pipe[0])
+                return 1;
+            if (ev[i].data.fd == master_fd) {
+                rx_ready = 1;
+            } else if (ev[i].data.fd == timer_fd) {
+                uint64_t expired;
+                ssize_t ignored = read(timer_fd, &expired, sizeof expired);
+                (void)ignored;
+                spin = 1;  /* close to the tick: poll, do not sleep */
+            }
+        }
+        if (rx_ready || (spin && hal_now_us() >= deadline_us))
+            return 0;
+    }
+}
+#else
+/* Elsewhere: pselect, and the pty read only when it reported bytes. */
+static int wait_setup(void) { return 0; }
+static void wait_close(void) {}
+
 static int wait_event(void)
 {
     fd_set fds;
     struct timespec timeout, *tp = NULL;
-    int64_t now = hal_now_us();
     int spin = 0;
+    if (rx_ready)
+        return 0;
     if (has_deadline) {
-        int64_t left = deadline_us - now - DEADLINE_SPIN_US;
+        int64_t left = deadline_us - hal_now_us() - deadline_spin_us;
         spin = left <= 0;
         if (left < 0)
             left = 0;
@@ -238,17 +355,39 @@ static int wait_event(void)
             continue;
         if (n > 0 && FD_ISSET(stop_pipe[0], &fds))
             return 1;
+        if (n > 0 && FD_ISSET(master_fd, &fds))
+            rx_ready = 1;
         if (n != 0 || !spin || hal_now_us() >= deadline_us)
             return 0;
-        /* Close to the deadline: poll without sleeping until it (or input) comes. */
-        timeout.tv_sec = 0;
+        timeout.tv_sec = 0;  /* close to the deadline: poll without sleeping */
         timeout.tv_nsec = 0;
     }
+}
+#endif
+
+/* Ask that idle CPUs poll rather than halt while we serve (PM QoS, as hil emulate does with
+ * runtime.cpu_latency_us): a halted CPU, a virtual one above all, wakes late. The request
+ * holds while the returned descriptor stays open; -1: refused (or not Linux). */
+static int cpu_latency_request(int latency_us)
+{
+#ifdef __linux__
+    int fd = open("/dev/cpu_dma_latency", O_WRONLY | O_CLOEXEC);
+    int32_t value = latency_us;
+    if (fd >= 0 && write(fd, &value, sizeof value) != (ssize_t)sizeof value) {
+        close(fd);
+        fd = -1;
+    }
+    return fd;
+#else
+    (void)latency_us;
+    return -1;
+#endif
 }
 
 int main(int argc, char **argv)
 {
     int lockstep = 0, use_integrator = 0, rt_priority = DEFAULT_RT_PRIORITY;
+    int cpu_latency_us = DEFAULT_CPU_LATENCY_US, cpu_latency_given = 0;
     const char *params = NULL;
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i];
@@ -259,11 +398,19 @@ int main(int argc, char **argv)
         } else if (strcmp(a, "--free-run") == 0) {
             lockstep = 0;
         } else if (strcmp(a, "--plant") == 0 || strcmp(a, "--params") == 0 ||
-                   strcmp(a, "--rt-priority") == 0) {
+                   strcmp(a, "--rt-priority") == 0 || strcmp(a, "--cpu-latency-us") == 0) {
             if (i + 1 >= argc)
                 return usage("%s needs a value", a);
             const char *v = argv[++i];
-            if (strcmp(a, "--rt-priority") == 0) {
+            if (strcmp(a, "--cpu-latency-us") == 0) {
+                char *end;
+                long us = strtol(v, &end, 10);
+                if (*v == 0 || *end != 0 || us < -1 || us > 2000000000L)
+                    return usage("--cpu-latency-us %s: expected -1 (no request) or an integer "
+                                 "of us >= 0", v);
+                cpu_latency_us = (int)us;
+                cpu_latency_given = 1;
+            } else if (strcmp(a, "--rt-priority") == 0) {
                 char *end;
                 long prio = strtol(v, &end, 10);
                 if (*v == 0 || *end != 0 || prio < 0 || prio > 99)
@@ -332,6 +479,10 @@ int main(int argc, char **argv)
         return 1;
     }
     fcntl(stop_pipe[1], F_SETFL, fcntl(stop_pipe[1], F_GETFL) | O_NONBLOCK);
+    if (wait_setup() != 0) {
+        fprintf(stderr, PROG ": cannot set up the wait (%s)\n", strerror(errno));
+        return 1;
+    }
     struct sigaction sa;
     memset(&sa, 0, sizeof sa);
     sa.sa_handler = on_signal;
@@ -358,11 +509,21 @@ int main(int argc, char **argv)
             scheduling = refused;
         }
     }
+    /* As hil emulate: the TRMS plant's runtime.cpu_latency_us (0), none for the stand-in. */
+    if (use_integrator && !cpu_latency_given)
+        cpu_latency_us = -1;
+    int latency_fd = cpu_latency_us >= 0 ? cpu_latency_request(cpu_latency_us) : -1;
+    char latency[80] = "";
+    if (cpu_latency_us >= 0)
+        snprintf(latency, sizeof latency, latency_fd >= 0 ? ", CPU latency %d us" :
+                 ", CPU latency request refused", cpu_latency_us);
+    if (latency_fd >= 0 && cpu_latency_us == 0)
+        deadline_spin_us = 0;  /* idle CPUs poll: sleep to each tick */
 
     printf("%s\n", ptsname(master_fd));
     fflush(stdout);
-    fprintf(stderr, PROG ": %s device, %s, %" PRIu32 " us ticks, %s, on %s (Ctrl-C to stop)\n",
-            lockstep ? "lockstep" : "free-run", plant.what, plant.tick_us, scheduling,
+    fprintf(stderr, PROG ": %s device, %s, %" PRIu32 " us ticks, %s%s, on %s (Ctrl-C to stop)\n",
+            lockstep ? "lockstep" : "free-run", plant.what, plant.tick_us, scheduling, latency,
             ptsname(master_fd));
 
     trms_bridge_boot(&dev);
@@ -374,6 +535,9 @@ int main(int argc, char **argv)
     }
 
     hal_outputs_off();
+    wait_close();
+    if (latency_fd >= 0)
+        close(latency_fd);
     close(master_fd);
     close(slave);
     if (dev.slips)
