@@ -16,6 +16,14 @@ A point that crosses a limit, diverges or trips the monitor stops at that tick (
 included, 0 V on a limit, as ``hil simulate``) and is dropped from the arrays; the others go
 on. Memory is bounded: the metrics are folded as the run goes (``hil.batch_metrics``), no
 trace is kept.
+
+Why the same arithmetic and not merely close arithmetic: the controller sees the plant only
+through counts, so two runs whose doubles differ stay identical until some count rounds the
+other way, and from then on they are different runs. Measured on 200 paper_sim1 points of
+60 s: an error of one ulp in the pitch rate at every tick, or 1e-12 rad of initial pitch,
+changed no count in any point; 1e-9 rad parted 10 % of the points (after 10 to 38 s), and
+their pitch metrics over the last 10 s then differed by up to 0.5 deg, fifty times the
+0.01 deg a sweep's point must agree to. Identical operations leave nothing to part.
 """
 
 from __future__ import annotations
@@ -96,9 +104,12 @@ def simulate_batch(cfgs: Sequence[Config], windows: Sequence[tuple[float, float]
         Report windows ``[from, to)`` (s), as ``--window``.
     exact_metrics : bool
         Feed each point's ``RunMetrics`` the very rows and blocks ``hil simulate`` feeds it,
-        so that the report equals ``hil simulate``'s exactly (74 MB per 1000 points more, a
-        few percent slower). By default the sums run tick by tick and may differ from it in
-        their last bits (see ``hil.batch_metrics``); the simulation is the same either way.
+        so that the report equals ``hil simulate``'s exactly (about 80 MB per 1000 points
+        more, and some 20 % more time: a ``RunMetrics.add`` per point and block). By
+        default the sums run tick by tick: the errors' metrics and the saturation fractions
+        still come out the same (for 200 paper_sim1 points of 60 s every one did), the
+        control effort's sums differ in their last bits (5e-13 relative); the simulation is
+        the same either way.
 
     Returns
     -------
@@ -328,7 +339,7 @@ class _Batch:
         np.divide(L.mv_wire, 1000.0, L.u_cmd)
         self.metrics.add(k, t, ref[0:2], L.x[0:2] if self.ideal else L.si[0:2], ctl.v2,
                          L.u_cmd)
-        np.sum(L.x, axis=0, out=L.SUM)
+        np.add.reduce(L.x, axis=0, out=L.SUM)
         if not np.isfinite(L.SUM).all():
             for p in np.flatnonzero(~np.isfinite(L.SUM)):
                 stopped.setdefault(int(p), "the plant state is no longer finite (diverged)")

@@ -101,9 +101,10 @@ class EstimatorArrays(PerPoint):
         _sub(si[0:2], PA, NU)
         if self.deadband:
             # nu - db above db, nu + db below -db, else 0.0: nu minus nu clipped to [-db, db]
-            # is each of these exactly (x - x = +0.0; x - (-db) = x + db). Only a NaN
-            # innovation differs (the scalar makes it 0.0), and it makes the estimate NaN
-            # either way, so the point stops at its rate limit in both.
+            # is each of these exactly (x - x = +0.0; x - (-db) = x + db), infinities too.
+            # Only a NaN innovation differs (the scalar makes it 0.0): from a NaN estimate
+            # the estimate is NaN either way; a NaN sample the scalar sensor cannot produce
+            # (round(nan) raises), and here it stops the point at its angle limit.
             np.maximum(NU, self.NDB, out=T2)
             np.minimum(T2, self.DB, out=T2)
             _sub(NU, T2, NU)

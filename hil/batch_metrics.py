@@ -12,7 +12,8 @@ ticks as ``RunMetrics`` takes it (a block whose errors hold a NaN leaves it unch
 :class:`ExactMetrics` instead keeps the last block of rows of every point and hands each
 point's rows to its own ``RunMetrics`` in the blocks ``hil simulate`` hands over: the same
 rows in the same blocks give the same report, bit for bit. It holds 9 doubles per point and
-tick of a block (74 MB per 1000 points) and costs a few percent of the run.
+tick of a block (74 MB per 1000 points) and costs some 20 % more time (a
+``RunMetrics.add`` per point and block).
 """
 
 from __future__ import annotations
@@ -88,7 +89,7 @@ class FastMetrics(PerPoint):
                  limits_v: Sequence[float]):
         self.n = n = len(limits_v)
         self.rate_hz = rate_hz
-        self.windows = [(float(lo), float(hi)) for lo, hi in windows]
+        self.windows = list(windows)  # as given: the report shows them so, as RunMetrics
         self.limits_v = per_point(limits_v)
         self.SATLIM = self.limits_v - 1e-12
         self.all = _SumArrays(n)

@@ -283,16 +283,18 @@ class PlantArrays(PerPoint):
         _add(DEN[0], self.Fc, DEN[0])         # J_h
         _div(NUM, DEN, out)                   # (/ J_h, / J_v)
 
-    def derivative(self, x: np.ndarray, u: np.ndarray, eff: np.ndarray,
-                   torque: np.ndarray, out: np.ndarray) -> None:
+    def derivative(self, x: np.ndarray, u: np.ndarray, eff: np.ndarray | None,
+                   torque: np.ndarray | None, out: np.ndarray) -> None:
         """``out`` (6, n) = ``make_rhs(p)(x, u[0], u[1], dist)`` of every point."""
         self.beam(x, u, eff, torque, out[2:4])
         np.copyto(out[0:2], x[2:4])
         _div(self.LAG[0:2], self.T, out[4:6])  # (U - u) / T
 
-    def rk4(self, x: np.ndarray, u: np.ndarray, eff: np.ndarray, torque: np.ndarray,
-            dt: float, substeps: int = 1) -> None:
-        """Advance ``x`` (6, n) in place by ``dt`` seconds with ``u`` held, as ``rk4_step``."""
+    def rk4(self, x: np.ndarray, u: np.ndarray, eff: np.ndarray | None,
+            torque: np.ndarray | None, dt: float, substeps: int = 1) -> None:
+        """Advance ``x`` (6, n) in place by ``dt`` seconds (``substeps`` RK4 steps) with the
+        rotor inputs ``u`` (2, n, V) held and the disturbance of :meth:`beam`, as
+        ``hil.plant.rk4_step``."""
         h = dt / substeps
         h2, h6 = 0.5 * h, h / 6.0
         K1, K2, K3, K4 = self.K

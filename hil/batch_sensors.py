@@ -10,7 +10,7 @@ MT19937 in numpy's ``RandomState``, started from the generator state Python's
 seed's 32-bit words; ``RandomState`` given a one-word seed array would squeeze it to an int and
 call ``init_genrand`` instead, so the state is copied, not re-derived). ``RandomState``'s
 doubles are Python's, ``(a >> 5) * 2**26 + (b >> 6)`` over ``2**53``, bit for bit (the tests
-compare 10^4 draws of seeds of one, two and three words). ``numpy.cos``, ``numpy.sin`` and
+compare 4000 draws of seeds of one, two and three words). ``numpy.cos``, ``numpy.sin`` and
 ``numpy.sqrt`` give the bits of their ``math`` counterparts; ``numpy.log`` does not (its SIMD
 loop differs from the C library's by one ulp in about 0.3 % of arguments).
 
@@ -36,8 +36,8 @@ from hil.batch_model import PerPoint, at, constant, pair, per_point
 from hil.rig import RigMap
 from hil.sensors import INT16_MAX, SensorModel
 
-__all__ = ["NoiseStreams", "SensorArrays", "HostRigArrays", "Quantiser", "MARGIN_COUNTS",
-           "MARGIN_REL", "TWOPI"]
+__all__ = ["NoiseStreams", "SensorArrays", "HostRigArrays", "Quantiser", "python_mt_state",
+           "MARGIN_COUNTS", "MARGIN_REL", "TWOPI"]
 
 _mul, _add, _sub, _div = np.multiply, np.add, np.subtract, np.divide
 
@@ -53,7 +53,8 @@ _BOX_MULLER_MAX = math.sqrt(-2.0 * math.log(2.0 ** -53))
 
 
 def python_mt_state(seed: int) -> tuple[np.ndarray, int]:
-    """The MT19937 key (624 uint32 words) and position of ``random.Random(seed)``."""
+    """The MT19937 state of ``random.Random(seed)``: its 624 uint32 words and position (for
+    ``numpy.random.RandomState.set_state``)."""
     state = random.Random(seed).getstate()[1]
     return np.array(state[:624], dtype=np.uint32), int(state[624])
 
