@@ -46,7 +46,12 @@ RULES: list[tuple[tuple[str, ...], tuple[str, ...], str]] = [
     (("hil.recording.reader", "hil.recording.scan", "hil.recording.repair"),
      ("hil.recording.recorder", "hil.recording.writer", "hil.recording.spawn"),
      "reading a file needs nothing of the loop side (which spawns processes)"),
-    (("hil.runtime",), ("hil.commands", "hil.cli"), "the runtime is used by commands"),
+    (("hil.runtime",), ("hil.commands", "hil.cli", "hil.sweep"),
+     "the runtime is used by commands"),
+    (("hil.sweep",), ("hil.commands", "hil.cli", "hil.recording", "hil.runtime.runner",
+                      "hil.runtime.session", "hil.runtime.transport", "hil.runtime.backends",
+                      "hil.runtime.probe"),
+     "a sweep runs in-process simulations; of the runtime it uses the OS settings (rt) only"),
 ]
 
 

@@ -22,12 +22,12 @@ from pathlib import Path
 
 import pytest
 
-from hil import sweep_exec
 from hil.build import load_config
 from hil.cli import main
 from hil.commands.sweep import Progress
 from hil.errors import UsageError
-from hil.sweep_exec import (
+from hil.sweep import executors as sweep_exec
+from hil.sweep.executors import (
     BATCH_MAX,
     BATCH_MIN,
     SCALAR_MAX,
@@ -37,7 +37,7 @@ from hil.sweep_exec import (
     run_chunk,
     scalar_simulate_batch,
 )
-from hil.sweep_points import (
+from hil.sweep.points import (
     SweepSpec,
     load_points,
     make_points,
@@ -45,7 +45,7 @@ from hil.sweep_points import (
     parse_random,
     parse_vary,
 )
-from hil.sweep_store import flatten, metric_columns
+from hil.sweep.store import flatten, metric_columns
 
 ROOT = Path(__file__).resolve().parents[1]
 SIM1 = str(ROOT / "configs" / "paper_sim1.yaml")
@@ -442,7 +442,7 @@ def test_an_unreachable_scheduler_is_a_usage_error():
     pytest.importorskip("distributed", reason="needs distributed")
     import socket
 
-    from hil.sweep_exec import DaskCluster
+    from hil.sweep.executors import DaskCluster
 
     with socket.socket() as s:  # a port that nobody listens on
         s.bind(("127.0.0.1", 0))

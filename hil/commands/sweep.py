@@ -1,9 +1,9 @@
 """``hil sweep``: many points of a scenario — grids, random draws, a perturbed true plant —
 each simulated, one results row per point, resumable, on local cores or a Dask cluster.
 
-The logic is below the command: the points in ``hil.sweep_points``, the results file in
-``hil.sweep_store``, the engines and executors in ``hil.sweep_exec``, the figures in
-``hil.sweep_plot``. This module parses, checks up front, drives, prints. Exit 0 ran (failed
+The logic is below the command: the points in ``hil.sweep.points``, the results file in
+``hil.sweep.store``, the engines and executors in ``hil.sweep.executors``, the figures in
+``hil.sweep.plot``. This module parses, checks up front, drives, prints. Exit 0 ran (failed
 points are results), 2 bad usage or a bad point (before anything runs), 1 the sweep could not
 go on (a worker lost, the results file unwritable), 130 interrupted (the results file holds
 every finished point: rerun to resume).
@@ -182,7 +182,7 @@ def _clock(seconds: float) -> str:
 
 
 def _metric_name(name: str, windows) -> str:
-    from hil.sweep_store import metric_columns
+    from hil.sweep.store import metric_columns
 
     cols = metric_columns(windows)
     for cand in (name, f"overall.{name}"):
@@ -212,7 +212,7 @@ def _plot_kind(args, spec) -> str | None:
 
 
 def _spec(args):
-    from hil.sweep_points import SweepSpec, parse_grid, parse_random, parse_vary
+    from hil.sweep.points import SweepSpec, parse_grid, parse_random, parse_vary
 
     grids = tuple(parse_grid(g) for g in args.grid)
     randoms = tuple(parse_random(r) for r in args.random)
@@ -231,7 +231,7 @@ def _spec(args):
 
 
 def _executor(args):
-    from hil.sweep_exec import DaskCluster, LocalPool, available_cpus
+    from hil.sweep.executors import DaskCluster, LocalPool, available_cpus
 
     if args.dask is not None:
         if args.jobs is not None:
@@ -244,9 +244,9 @@ def _executor(args):
 def run(args) -> int:
     """Check everything, run the points not yet in the results file, summarise."""
     from hil.build import load_config
-    from hil.sweep_exec import engine, plan
-    from hil.sweep_points import load_points, make_points, rerun_command, sweep_id
-    from hil.sweep_store import FORMATS, flatten, open_results
+    from hil.sweep.executors import engine, plan
+    from hil.sweep.points import load_points, make_points, rerun_command, sweep_id
+    from hil.sweep.store import FORMATS, flatten, open_results
 
     spec = _spec(args)
     windows = windows_from_args(args)
@@ -335,7 +335,7 @@ def run(args) -> int:
     rows = sorted(rows, key=lambda r: r["index"])
     _summary(args, rows, metric, store, ran, wall, engines, executor.describe(), sid)
     if plot_kind is not None:
-        from hil.sweep_plot import plot_heatmap, plot_histogram
+        from hil.sweep.plot import plot_heatmap, plot_histogram
 
         title = f"{base.name}: {metric}"
         if plot_kind == "heatmap":
@@ -348,7 +348,7 @@ def run(args) -> int:
 
 
 def _summary(args, rows, metric, store, ran, wall, engine_name, where, sid) -> None:
-    from hil.sweep_store import is_number
+    from hil.sweep.store import is_number
 
     ok = [r for r in rows if not r["failed"] and is_number(r[metric])]
     best = sorted(ok, key=lambda r: r[metric])[:args.top]

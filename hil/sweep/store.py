@@ -44,7 +44,7 @@ _PARQUET_KEY = b"hil_sweep"
 
 
 def _window_name(lo: float, hi: float) -> str:
-    from hil.sweep_points import window_text
+    from hil.sweep.points import window_text
 
     return f"window[{window_text(lo, hi)}]"
 
@@ -297,7 +297,7 @@ def open_results(path: str | os.PathLike[str], keys: Sequence[str],
     windows : sequence of (float, float)
         The report windows (s).
     sweep : str
-        The definition's id (:func:`hil.sweep_points.sweep_id`).
+        The definition's id (:func:`hil.sweep.points.sweep_id`).
 
     Raises
     ------

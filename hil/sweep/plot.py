@@ -8,7 +8,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from hil.errors import UsageError
-from hil.sweep_store import is_number
+from hil.sweep.store import is_number
 
 __all__ = ["plot_heatmap", "plot_histogram"]
 
