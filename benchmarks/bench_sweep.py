@@ -15,9 +15,9 @@ that took); a point that crosses a limit stops there, as in ``hil simulate`` (``
   traced by ``tracemalloc`` (numpy's arrays included) while ``simulate_batch`` runs, above what
   was held before, with the default metrics and with ``exact_metrics``. Runs of 3 s and 12 s
   hold the same: memory does not grow with the duration.
-- ``batch_runs_per_min_by_size``: the same rate for batches of 64 to 4000 points (of 10 s
-  runs, scaled to 60 s: the cost per tick is what a longer run pays), to choose the size of
-  a sweep's chunks.
+- ``batch_runs_per_min_by_size``: the same rate for batches of 64 to 4000 points, to choose
+  the size of a sweep's chunks: runs of 10 s, their ticks' time scaled to 60 s plus the
+  batch's setup (timed on its own), median of 3.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ import tracemalloc
 
 import numpy as np
 
-from hil.batch import simulate_batch
+from hil.batch import _Batch, simulate_batch
 from hil.build import load_config
 from hil.config import Config
 from hil.errors import RunError
@@ -123,8 +123,14 @@ def batch_runs_per_min_by_size() -> dict:
     out = {}
     for n in (64, 256, 1000, 4000):
         cfgs = sweep_points(n, 10.0)
-        walls = [_timed_batch(cfgs)[0] for _ in range(3)]
-        out[str(n)] = round(n * 60.0 / (statistics.median(walls) * 6.0))
+        estimates = []
+        for _ in range(3):
+            w0 = time.perf_counter()
+            _Batch(cfgs, WINDOWS, False)
+            setup = time.perf_counter() - w0
+            wall = _timed_batch(cfgs)[0]
+            estimates.append(setup + 6.0 * (wall - setup))
+        out[str(n)] = round(n * 60.0 / statistics.median(estimates))
     return out
 
 
