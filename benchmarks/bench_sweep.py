@@ -30,7 +30,7 @@ import tracemalloc
 
 import numpy as np
 
-from hil.batch import _Batch, simulate_batch
+from hil.batch.run import _Batch, simulate_batch
 from hil.build import load_config
 from hil.config import Config
 from hil.errors import RunError

@@ -16,11 +16,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hil import batch_sensors, build
-from hil.batch import _Batch, batch_key, simulate_batch
-from hil.batch_control import ControllerArrays, DobcConstants
-from hil.batch_model import NominalArrays
-from hil.batch_sensors import NoiseStreams, python_mt_state
+from hil import build
+from hil.batch import sensors as batch_sensors
+from hil.batch.control import ControllerArrays, DobcConstants
+from hil.batch.model import NominalArrays
+from hil.batch.run import _Batch, batch_key, simulate_batch
+from hil.batch.sensors import NoiseStreams, python_mt_state
 from hil.build import load_config
 from hil.errors import RunError
 from hil.report import RunMetrics

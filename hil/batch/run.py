@@ -7,14 +7,14 @@ share one code path; :func:`batch_key` says which points may run together. Each 
 ``hil.sensors``), the pipeline (the host's rig map, the estimator, the reference, the
 controller, the millivolt quantiser), the soft limits, the divergence check, the stuck-sensor
 monitor, and the RK4 advance of the true plant (``truth.*``) with the command in effect. The
-arithmetic is the scalar path's, elementwise (``hil.batch_model``, ``hil.batch_control``,
-``hil.batch_sensors``, ``hil.batch_monitor`` say how), and the tacho noise of each point is
+arithmetic is the scalar path's, elementwise (``hil.batch.model``, ``hil.batch.control``,
+``hil.batch.sensors``, ``hil.batch.monitor`` say how), and the tacho noise of each point is
 its own ``random.Random(seed).gauss`` sequence: the commands and the counts of every point
 are those of ``hil simulate`` of that point, bit for bit (``tests/test_batch.py``).
 
 A point that crosses a limit, diverges or trips the monitor stops at that tick (its row
 included, 0 V on a limit, as ``hil simulate``) and is dropped from the arrays; the others go
-on. Memory is bounded: the metrics are folded as the run goes (``hil.batch_metrics``), no
+on. Memory is bounded: the metrics are folded as the run goes (``hil.batch.metrics``), no
 trace is kept.
 
 Why the same arithmetic and not merely close arithmetic: the controller sees the plant only
@@ -34,11 +34,11 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from hil import build
-from hil.batch_control import ControllerArrays, DobcConstants, EstimatorArrays
-from hil.batch_metrics import ExactMetrics, FastMetrics
-from hil.batch_model import NominalArrays, PerPoint, PlantArrays, pair, per_point
-from hil.batch_monitor import MonitorArrays
-from hil.batch_sensors import HostRigArrays, NoiseStreams, Quantiser, SensorArrays
+from hil.batch.control import ControllerArrays, DobcConstants, EstimatorArrays
+from hil.batch.metrics import ExactMetrics, FastMetrics
+from hil.batch.model import NominalArrays, PerPoint, PlantArrays, pair, per_point
+from hil.batch.monitor import MonitorArrays
+from hil.batch.sensors import HostRigArrays, NoiseStreams, Quantiser, SensorArrays
 from hil.config import Config
 from hil.references import Sinusoid
 from hil.safety import SafetyLimits

@@ -18,7 +18,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from hil.batch_model import NominalArrays, PerPoint, PlantArrays, pair, per_point
+from hil.batch.model import NominalArrays, PerPoint, PlantArrays, pair, per_point
 from hil.dobc import DobcController, Step
 from hil.estimator import TrmsEstimator
 

@@ -32,7 +32,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from hil.batch_model import PerPoint, at, constant, pair, per_point
+from hil.batch.model import PerPoint, at, constant, pair, per_point
 from hil.rig import RigMap
 from hil.sensors import INT16_MAX, SensorModel
 

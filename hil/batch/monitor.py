@@ -18,7 +18,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from hil.batch_model import PerPoint, PlantArrays, at, pair, per_point
+from hil.batch.model import PerPoint, PlantArrays, at, pair, per_point
 from hil.monitor import SENSOR_NAMES, PlausibilityMonitor
 
 __all__ = ["MonitorArrays"]

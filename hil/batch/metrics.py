@@ -22,7 +22,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from hil.batch_model import PerPoint, at, per_point
+from hil.batch.model import PerPoint, at, per_point
 from hil.report import RunMetrics
 from hil.simulate import BLOCK_TICKS
 
