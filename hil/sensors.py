@@ -14,9 +14,14 @@ import random
 
 from hil.rig import RigMap
 
-__all__ = ["SensorModel", "volts_to_mv", "mv_to_volts", "INT16_MAX"]
+__all__ = ["SensorModel", "volts_to_mv", "mv_to_volts", "INT16_MAX", "DIVERGED_COUNTS"]
 
 INT16_MAX = 32767
+
+DIVERGED_COUNTS = (1 << 31, 1 << 31, INT16_MAX, INT16_MAX)
+"""What the sensors read of a state that is no longer finite: encoder counts beyond int32 (a
+device flags SENSOR_RANGE; in-process, the angle is far outside any soft limit) and tachos at
+their clamp, instead of an exception from rounding a NaN."""
 
 
 def volts_to_mv(u: float, limit_v: float) -> int:
@@ -61,7 +66,10 @@ class SensorModel:
         n = self.noise
         wt = self.k_tail * x[4] + (g(0.0, n) if n > 0.0 else 0.0)
         wm = self.k_main * x[5] + (g(0.0, n) if n > 0.0 else 0.0)
-        yaw, pitch, tail, main = self._counts(x[0], x[1], wt, wm)
+        try:
+            yaw, pitch, tail, main = self._counts(x[0], x[1], wt, wm)
+        except (ValueError, OverflowError):  # round() of a NaN or an infinity: diverged
+            return DIVERGED_COUNTS
         return yaw, pitch, _clamp16(tail), _clamp16(main)
 
 

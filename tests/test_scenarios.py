@@ -219,3 +219,29 @@ def test_different_seed_changes_the_tacho_noise(traces):
     differing = sum(x != y for x, y in zip(tacho_a, tacho_s))
     assert differing > 0.5 * len(tacho_a)
     assert ca != cs  # the noise reaches the commands through the estimator
+
+
+def test_a_plant_state_that_stops_being_finite_ends_the_run_as_a_failure(monkeypatch):
+    """A state gone NaN (a model or parameter the integrator cannot follow) reads as
+    out-of-range counts, so simulate ends with a RunError at a limit, not a ValueError from
+    rounding NaN; the same counts make a device flag SENSOR_RANGE."""
+    import hil.sim_device as sim_device
+    from hil.errors import RunError
+    from hil.sensors import DIVERGED_COUNTS
+    from hil.simulate import simulate
+
+    real = sim_device.rk4_step
+    calls = []
+
+    def blows_up_at_tick_200(x, *args, **kwargs):
+        calls.append(1)
+        out = real(x, *args, **kwargs)
+        return tuple(float("nan") for _ in out) if len(calls) >= 200 else out
+
+    monkeypatch.setattr(sim_device, "rk4_step", blows_up_at_tick_200)
+    cfg = load_config(CONFIGS / "paper_sim1.yaml", ["scenario.duration_s=1"])
+    with pytest.raises(RunError, match=r"t = 0\.200 s: yaw .* outside limits"):
+        simulate(cfg)
+    plant = sim_device.TrmsPlantPort.from_config(cfg)
+    assert plant.sensors.read((float("nan"),) * 6) == DIVERGED_COUNTS
+    assert plant.sensors.read((float("inf"), 0.0, 0.0, 0.0, 0.0, 0.0)) == DIVERGED_COUNTS
