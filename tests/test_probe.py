@@ -79,6 +79,27 @@ def test_after_a_bump_on_a_free_running_device_nothing_is_latched():
     assert device.outputs_mv == (0, 0)
 
 
+def test_the_garbage_collector_stays_off_while_the_bump_is_armed():
+    """A full collection with a large heap takes tens of ms, more than a 20 ms watchdog: the
+    armed phase runs with the collector off (and everything before it frozen), as the run
+    loop's does; it is back on afterwards."""
+    import gc
+
+    cfg = load_config(EXP1)
+    backend = open_backend("inproc://emulator?mode=lockstep", cfg)
+    probe = Probe(cfg, backend.transport, 7, lambda *a: None)
+    during = []
+    try:
+        probe.connect(bump=True)
+        probe.wait_still()
+        result = probe.bump(progress=lambda line: during.append(gc.isenabled()))
+    finally:
+        probe.close()
+    assert result["passed"], result
+    assert during == [False, False]  # one line before each rotor's pulse
+    assert gc.isenabled()
+
+
 def test_streaming_never_arms_and_shows_the_beam_moved_by_hand():
     cfg = load_config(EXP1)
     backend = open_backend("inproc://emulator?mode=lockstep", cfg)

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from hil import build
 from hil.config import Config
 from hil.errors import RunError
+from hil.runtime.rt import quiet_gc
 from hil.runtime.session import DeviceSession, fault_text
 from hil.runtime.transport import LinkLost
 from trms_link.codec import Sample, Status
@@ -286,46 +287,49 @@ class Probe:
                       cfg["probe.settle_s"]),
             _Schedule("main", v, cfg["probe.pulse_s"], 0.0, cfg["probe.settle_s"]),
         ]
-        self.link.arm(clear_faults=False)
-        rows: dict[str, list[tuple]] = {sched.rotor: [] for sched in schedules}
-        applied = {sched.rotor: 0.0 for sched in schedules}
-        ends = []
-        total = 0.0
-        for sched in schedules:
-            total += sched.total_s
-            ends.append(total)
-        t0 = None
-        current = -1
-        while True:  # every armed sample is answered (a lockstep device waits for it)
-            sample = self._next_sample()
-            if not sample.status & Status.ARMED:
-                raise RunError("lost arm: the device stopped being armed during the bump "
-                               f"(status {status_names(sample.status)})")
-            t0 = sample.t_us / 1e6 if t0 is None else t0
-            t = sample.t_us / 1e6 - t0
-            i = next((j for j, end in enumerate(ends) if t < end), None)
-            if i is None:
-                break
-            sched = schedules[i]
-            if i != current:
-                current = i
-                progress(f"{sched.rotor} rotor: +{v:g} V for {sched.pulse_s:g} s"
-                         + (f", then -{v:g} V for {sched.brake_s:g} s" if sched.brake_s
-                            else ""))
-            rotor = 0 if sched.rotor == "tail" else 1
-            local = t - (ends[i] - sched.total_s)
-            yaw, pitch, wt, wm = self.rig.to_si(sample.enc_yaw, sample.enc_pitch,
-                                                sample.tacho_tail, sample.tacho_main)
-            rows[sched.rotor].append((local, yaw, pitch, wt, wm))
-            u_in = self.rig.volts_from_wire(sample.u_tail_mv, sample.u_main_mv)
-            applied[sched.rotor] = max(applied[sched.rotor], u_in[rotor])
-            u = sched.volts_at(local + cfg.sample_time_s)  # in effect from the next tick
-            mv = round(u * 1000)
-            self.link.command(sample.seq, *self.rig.mv_to_wire(mv if rotor == 0 else 0,
-                                                               mv if rotor == 1 else 0))
-        # 0 V and DISARM now, before the analysis: a disarmed device needs no commands (an
-        # armed one would trip its watchdog while the model runs).
-        self.link.safe_stop()
+        # No collection while armed: a full one (tens of ms with a big heap) outlasts the
+        # device's watchdog, as in the run loop (hil.runtime.runner).
+        with quiet_gc():
+            self.link.arm(clear_faults=False)
+            rows: dict[str, list[tuple]] = {sched.rotor: [] for sched in schedules}
+            applied = {sched.rotor: 0.0 for sched in schedules}
+            ends = []
+            total = 0.0
+            for sched in schedules:
+                total += sched.total_s
+                ends.append(total)
+            t0 = None
+            current = -1
+            while True:  # every armed sample is answered (a lockstep device waits for it)
+                sample = self._next_sample()
+                if not sample.status & Status.ARMED:
+                    raise RunError("lost arm: the device stopped being armed during the bump "
+                                   f"(status {status_names(sample.status)})")
+                t0 = sample.t_us / 1e6 if t0 is None else t0
+                t = sample.t_us / 1e6 - t0
+                i = next((j for j, end in enumerate(ends) if t < end), None)
+                if i is None:
+                    break
+                sched = schedules[i]
+                if i != current:
+                    current = i
+                    progress(f"{sched.rotor} rotor: +{v:g} V for {sched.pulse_s:g} s"
+                             + (f", then -{v:g} V for {sched.brake_s:g} s" if sched.brake_s
+                                else ""))
+                rotor = 0 if sched.rotor == "tail" else 1
+                local = t - (ends[i] - sched.total_s)
+                yaw, pitch, wt, wm = self.rig.to_si(sample.enc_yaw, sample.enc_pitch,
+                                                    sample.tacho_tail, sample.tacho_main)
+                rows[sched.rotor].append((local, yaw, pitch, wt, wm))
+                u_in = self.rig.volts_from_wire(sample.u_tail_mv, sample.u_main_mv)
+                applied[sched.rotor] = max(applied[sched.rotor], u_in[rotor])
+                u = sched.volts_at(local + cfg.sample_time_s)  # in effect from the next tick
+                mv = round(u * 1000)
+                self.link.command(sample.seq, *self.rig.mv_to_wire(mv if rotor == 0 else 0,
+                                                                   mv if rotor == 1 else 0))
+            # 0 V and DISARM now, before the analysis: a disarmed device needs no commands (an
+            # armed one would trip its watchdog while the model runs).
+            self.link.safe_stop()
         channels: dict[str, dict] = {}
         min_speed, min_angle = cfg["probe.min_speed_rad_s"], cfg["probe.min_angle_deg"]
         for sched in schedules:
