@@ -39,6 +39,7 @@ import time
 import tty
 
 import pytest
+from device_process import DeviceProcess
 from firmware_support import BUILD, FIRMWARE
 
 from trms_link.codec import TO_HOST, Deframer, Ping, Pong, encode
@@ -107,7 +108,7 @@ def qemu_argv(*args: str) -> list[str]:
             "-semihosting-config", semihosting, "-kernel", str(QEMU_ELF)]
 
 
-class QemuBridge:
+class QemuBridge(DeviceProcess):
     """The QEMU image as a device in a child process: the pty it serves, and its end.
 
     Attributes
@@ -158,14 +159,8 @@ class QemuBridge:
     def stop(self, sig: int = signal.SIGTERM) -> tuple[int, str]:
         """Signal QEMU (by its PID), reap it; its exit status and what it wrote on stderr
         (the firmware's description, by semihosting, and QEMU's own messages)."""
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
-        try:
-            _, err = self.proc.communicate(timeout=TIMEOUT_S)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            _, err = self.proc.communicate()
+        code, err = super().stop(sig)
         if self._held >= 0:
             os.close(self._held)
             self._held = -1
-        return self.proc.returncode, err
+        return code, err

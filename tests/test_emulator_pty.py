@@ -7,7 +7,6 @@ import os
 import select
 import signal
 import socket
-import subprocess
 import sys
 import time
 from collections.abc import Callable, Iterator
@@ -15,6 +14,7 @@ from pathlib import Path
 
 import pytest
 import serial
+from device_process import DeviceProcess
 from firmware_support import host_argv
 from qemu_support import QemuBridge
 
@@ -33,28 +33,13 @@ STOPPED = {"python": "stopped", "c": "stopped", "qemu": "terminating on signal"}
 inside sees no signal)."""
 
 
-class Emulator:
-    """A ``hil`` device command in a child process, and what it printed first."""
+class Emulator(DeviceProcess):
+    """A ``hil`` device command in a child process (or the C host build standing in for
+    ``hil emulate``), and what it printed first."""
 
     def __init__(self, *args: str, device: str = "python"):
         argv = [sys.executable, "-m", "hil.cli", *args] if device == "python" else host_argv(*args)
-        self.proc = subprocess.Popen(argv, cwd=ROOT,
-                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        ready, _, _ = select.select([self.proc.stdout], [], [], TIMEOUT_S)
-        if not ready:
-            self.stop(signal.SIGKILL)
-            pytest.fail(f"hil {' '.join(args)} printed nothing in {TIMEOUT_S} s")
-        self.where = self.proc.stdout.readline().strip()
-
-    def stop(self, sig: int = signal.SIGTERM) -> tuple[int, str]:
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
-        try:
-            _, err = self.proc.communicate(timeout=TIMEOUT_S)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            _, err = self.proc.communicate()
-        return self.proc.returncode, err
+        super().__init__(argv, f"hil {' '.join(args)}", cwd=ROOT)
 
 
 @pytest.fixture

@@ -5,7 +5,6 @@ pty driven by the Python host side."""
 from __future__ import annotations
 
 import json
-import select
 import signal
 import subprocess
 import sys
@@ -16,6 +15,7 @@ import pytest
 import serial
 import test_device
 import test_fake_device
+from device_process import DeviceProcess
 from firmware_support import BUILD, CDeviceCore, build_firmware, host_argv
 
 import trms_link.fake
@@ -268,27 +268,11 @@ def test_a_c_config_the_report_cannot_describe_is_refused_naming_it():
 # --- the host build over its pty ------------------------------------------------------------
 
 
-class HostBridge:
+class HostBridge(DeviceProcess):
     """``trms-bridge-host`` in a child process, and the pty path it printed first."""
 
     def __init__(self, *args: str):
-        self.proc = subprocess.Popen(host_argv("emulate", *args), stdout=subprocess.PIPE,
-                                     stderr=subprocess.PIPE, text=True)
-        ready, _, _ = select.select([self.proc.stdout], [], [], TIMEOUT_S)
-        if not ready:
-            self.stop(signal.SIGKILL)
-            pytest.fail(f"trms-bridge-host {' '.join(args)} printed nothing in {TIMEOUT_S} s")
-        self.where = self.proc.stdout.readline().strip()
-
-    def stop(self, sig: int = signal.SIGTERM) -> tuple[int, str]:
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
-        try:
-            _, err = self.proc.communicate(timeout=TIMEOUT_S)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            _, err = self.proc.communicate()
-        return self.proc.returncode, err
+        super().__init__(host_argv("emulate", *args), f"trms-bridge-host {' '.join(args)}")
 
 
 @pytest.fixture
