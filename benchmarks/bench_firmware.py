@@ -23,17 +23,13 @@ from __future__ import annotations
 
 import json
 import os
-import select
 import shutil
 import statistics
 import subprocess
 import sys
-import time
 from pathlib import Path
 
-import serial
-
-from trms_link.host import HostSession, LinkState
+from benchmarks.bench_protocol import roundtrip_rates
 
 ROOT = Path(__file__).resolve().parents[1]
 FIRMWARE = ROOT / "firmware"
@@ -64,53 +60,6 @@ def firmware_tick_us(ticks: int = 100_000) -> dict:
             "clock": got["clock_us"], "ticks": got["ticks"]}
 
 
-def _read_until(port: serial.Serial, host: HostSession, done, timeout_s: float = 10.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not done():
-        if time.monotonic() > deadline:
-            raise RuntimeError(f"device stuck in {host.state}: {host.reason}")
-        host.feed(port.read(port.in_waiting or 1))
-
-
-def _roundtrip_rates(argv: list[str], windows: int, per_window: int) -> list[float]:
-    """Round trips per second of each window against the lockstep device ``argv`` serves."""
-    proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
-                            text=True)
-    try:
-        if not select.select([proc.stdout], [], [], 10.0)[0]:
-            raise RuntimeError(f"{argv[0]} printed no pty path")
-        path = proc.stdout.readline().strip()
-        with serial.Serial(path, timeout=1) as port:
-            host = HostSession(0xBE7C)
-            port.write(host.hello())
-            _read_until(port, host, lambda: host.state is LinkState.OPEN)
-            # A long watchdog: a shared VM can stall a process for tens of ms, and this
-            # measures throughput, not the safety net.
-            port.write(host.configure(watchdog_us=1_000_000))
-            _read_until(port, host, lambda: host.state is LinkState.READY)
-            port.write(host.arm())
-            _read_until(port, host, lambda: host.state is LinkState.ARMED)
-            rates = []
-            fd = port.fd
-            for w in range(windows + 1):  # the first window warms up
-                t0 = time.perf_counter()
-                for _ in range(per_window):
-                    last = host.last_sample
-                    os.write(fd, host.command(last.seq, 100, -100))
-                    while host.last_sample is last:
-                        if not select.select([fd], [], [], 1.0)[0]:
-                            raise RuntimeError("no sample within 1 s")
-                        host.feed(os.read(fd, 4096))
-                if w:
-                    rates.append(per_window / (time.perf_counter() - t0))
-            if host.state is not LinkState.ARMED or host.samples_lost:
-                raise RuntimeError(f"link degraded: {host.state} {host.reason}")
-        return rates
-    finally:
-        proc.terminate()
-        proc.wait(timeout=10)
-
-
 def firmware_pty_roundtrips_per_s(windows: int = 4, per_window: int = 3000,
                                   sessions: int = 2) -> dict:
     """Median round trips per second against the C and the Python lockstep device."""
@@ -125,7 +74,7 @@ def firmware_pty_roundtrips_per_s(windows: int = 4, per_window: int = 3000,
     rates: dict[str, list[float]] = {name: [] for name in devices}
     for _ in range(sessions):
         for name, argv in devices.items():
-            rates[name] += _roundtrip_rates(argv, windows, per_window)
+            rates[name] += roundtrip_rates(argv, windows, per_window)
     c, py = (round(statistics.median(rates[n]), 1) for n in ("c", "python"))
     return {"c": c, "python": py, "c_over_python": round(c / py, 2)}
 

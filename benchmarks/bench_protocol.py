@@ -54,14 +54,15 @@ def _read_until(port: serial.Serial, host: HostSession, done, timeout_s: float =
         host.feed(port.read(port.in_waiting or 1))
 
 
-def pty_roundtrips_per_s(windows: int = 7, per_window: int = 3000) -> float:
-    """Median round trips per second through a lockstep emulator on a pty."""
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "hil.cli", "emulate", "--pty", "--lockstep", "--plant",
-         "integrator"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+def roundtrip_rates(argv: list[str], windows: int, per_window: int) -> list[float]:
+    """Round trips per second of each window (after one to warm up) against the lockstep
+    device that ``argv`` serves on a pty (``hil emulate``, the C host build): one COMMAND
+    answers each SAMPLE, written and read on the pty's descriptor."""
+    proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                            text=True)
     try:
         if not select.select([proc.stdout], [], [], 10.0)[0]:
-            raise RuntimeError("hil emulate printed no pty path")
+            raise RuntimeError(f"{argv[0]} printed no pty path")
         path = proc.stdout.readline().strip()
         with serial.Serial(path, timeout=1) as port:
             host = HostSession(0xBE7C)
@@ -88,10 +89,17 @@ def pty_roundtrips_per_s(windows: int = 7, per_window: int = 3000) -> float:
                     rates.append(per_window / (time.perf_counter() - t0))
             if host.state is not LinkState.ARMED or host.samples_lost:
                 raise RuntimeError(f"link degraded: {host.state} {host.reason}")
-        return round(statistics.median(rates), 1)
+        return rates
     finally:
         proc.terminate()
         proc.wait(timeout=10)
+
+
+def pty_roundtrips_per_s(windows: int = 7, per_window: int = 3000) -> float:
+    """Median round trips per second through a lockstep emulator on a pty."""
+    return round(statistics.median(roundtrip_rates(
+        [sys.executable, "-m", "hil.cli", "emulate", "--pty", "--lockstep", "--plant",
+         "integrator"], windows, per_window)), 1)
 
 
 BENCHMARKS = {
