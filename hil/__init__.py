@@ -11,10 +11,16 @@ Package map (data flows top to bottom):
 - ``hil.build``                        ``load_config`` (schema and model checks) and the
                                        runtime objects built from a config
 - ``hil.simulate``, ``hil.report``     the in-process closed loop and its metrics
-- ``hil.cli``                          the ``hil`` command
+- ``hil.batch``                        the same closed loop for many points as numpy arrays
+- ``hil.sweep``                        sweeps: points, executors (local or Dask), results
+- ``hil.recording``                    every tick to MCAP, and reading it back
+- ``hil.runtime``                      transports, backends by URL, the real-time run loop
+- ``hil.commands``, ``hil.cli``        the ``hil`` command
 
-The core modules (plant, sensors, dobc, trms_control, estimator, references, disturbances) do
-no I/O and keep their state in explicit records.
+The wire protocol is the separate package ``trms_link`` (no ``hil`` imports). The core
+modules (plant, sensors, dobc, trms_control, estimator, references, disturbances) do no I/O
+and keep their state in explicit records. ``docs/architecture.md`` draws the layers;
+``tests/test_layers.py`` holds the imports to them.
 """
 
 import os as _os
