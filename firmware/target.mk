@@ -26,7 +26,7 @@ ARM_CORE_SRCS := $(CORE_SRCS) core/trms_bridge.c
 ARM_START_SRCS := boards/common/cm4_start.c
 STUB_SRCS := boards/stub/stub.c
 NUCLEO_SRCS := $(wildcard boards/nucleo-f446re/*.c)
-QEMU_SRCS := $(wildcard boards/qemu-mps2-an386/*.c) host/integrator_plant.c \
+QEMU_SRCS := $(wildcard boards/qemu-mps2-an386/*.c) host/host_plant.c host/integrator_plant.c \
              host/trms_plant_port.c $(PLANT_SRCS)
 
 arm_objs = $(patsubst %.c,$(ARM_BUILD)/%.o,$(1))

@@ -454,18 +454,10 @@ int main(int argc, char **argv)
     cfg.late = TRMS_LATE_SLIP;
     cfg.device_uid = DEVICE_UID;
     cfg.firmware_version = FIRMWARE_VERSION;
-    cfg.min_tick_period_us = cfg.max_tick_period_us = plant.tick_us;
-    cfg.counts_per_rev = plant.counts_per_rev;
-    double nrad = nearbyint(plant.tacho_rad_s_per_count * 1e9);
-    cfg.tacho_nrad_s_per_count = nrad > 0 && nrad <= 4294967295.0 ? (uint32_t)nrad : 0;
-    double mv = nearbyint(plant.voltage_limit_v * 1000.0);
-    cfg.max_mv = mv >= 32767.0 ? 32767 : (mv > 0 ? (uint16_t)mv : 0);
+    host_plant_config(&plant, &cfg);
     trms_config_error bad = trms_dev_init(&dev, &cfg);
     if (bad != TRMS_CONFIG_OK) {
-        static const char *const why[] = {
-            "", "an encoder of 0 counts per revolution", "a tacho scale outside (0, 4.29] rad/s",
-            "a tick period outside 1 us .. 1 s", "a voltage limit of 0", "a late-tick policy"};
-        fprintf(stderr, PROG ": the plant cannot be served: %s\n", why[bad]);
+        fprintf(stderr, PROG ": the plant cannot be served: %s\n", host_plant_config_error(bad));
         return 2;
     }
 
