@@ -325,8 +325,8 @@ class Runner:
         block = np.zeros((BLOCK_TICKS, len(TRACE_COLUMNS)))
         late_blk, comp_blk = np.zeros(BLOCK_TICKS), np.zeros(BLOCK_TICKS)
         monitor = self.monitor
-        self._at = at = _Pass(clock_ns(), self.link_timeout_s, self.cfg.sample_time_s,
-                              monitor.initial_state() if monitor is not None else None)
+        at = _Pass(clock_ns(), self.link_timeout_s, self.cfg.sample_time_s,
+                   monitor.initial_state() if monitor is not None else None)
         try:
             self._ticks(ticks, at, block, late_blk, comp_blk)
         finally:
