@@ -202,7 +202,10 @@ def test_hil_probe_bump_passes_against_the_qemu_device_serving_an_exported_plant
                             capture_output=True, text=True, timeout=120)
     assert export.returncode == 0, export.stderr
     dev = qemu("--lockstep", "--params", str(params))
-    probe = hil_json("probe", "configs/paper_exp1.yaml", "--port", dev.where, "--bump", "--yes")
+    # Its subject is the bump, not the watchdog, which in lockstep runs on the wall clock of a
+    # shared machine (a 20 ms one tripped once in a clean-clone CI run).
+    probe = hil_json("probe", "configs/paper_exp1.yaml", "--port", dev.where, "--bump", "--yes",
+                     *sets(*WATCHDOG_SLACK))
     assert probe["bump"]["passed"], probe["bump"]
     assert "TRMS plant of the params file" in dev.stop()[1]
 
