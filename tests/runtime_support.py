@@ -40,6 +40,13 @@ ACKED = "commanded 0 V and DISARM; the device acknowledged"
 # them expects the outcome they prevent.
 WATCHDOG_SLACK = ("runtime.watchdog_ms=500",)
 LOSS_SLACK = ("runtime.max_consecutive_lost_samples=500",)
+# A lockstep device in another process (QEMU emulating the Cortex-M4F, the C host build) waits
+# for the host and the host for it: a stall of either one on a loaded machine is silence on
+# the link, and the host's link timeout (100 ms) ends the run. Observed: a clean-clone CI run
+# whose 20 s lockstep run on QEMU lost its link after 19 023 ticks (about 2 ms a round trip
+# there, so 50 round trips' worth of stall). Lockstep runs through another process whose
+# subject is neither the watchdog nor the link timeout give both the same slack.
+STALL_SLACK = (*WATCHDOG_SLACK, "runtime.link_timeout_ms=500")
 
 TRACKING_TARGETS = (((15.0, 30.0), 1.0), ((50.0, 60.0), 0.5))
 """The paper_sim1 tracking targets: ((from_s, to_s), bound in degrees) that the largest yaw and

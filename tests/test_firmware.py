@@ -17,6 +17,7 @@ import test_device
 import test_fake_device
 from device_process import DeviceProcess
 from firmware_support import BUILD, CDeviceCore, build_firmware, host_argv
+from runtime_support import STALL_SLACK, sets
 
 import trms_link.fake
 from trms_link import cgen
@@ -360,8 +361,9 @@ def test_hil_run_against_the_c_lockstep_device_is_the_dry_run_to_the_bit(bridge)
     """The C core and the C plant in lockstep give the run that the Python emulator gives:
     the same samples, so the same controller outputs and the same errors, exactly."""
     dev = bridge("--lockstep")  # the built-in preset: paper_sim1's
-    short = ["--set", "scenario.duration_s=5", "--no-record"]
-    run = hil_json("run", "configs/paper_sim1.yaml", "--port", dev.where, "--yes", *short)
+    short = [*sets("scenario.duration_s=5"), "--no-record"]
+    run = hil_json("run", "configs/paper_sim1.yaml", "--port", dev.where, "--yes", *short,
+                   *sets(*STALL_SLACK))  # a stall of either process is no subject here
     dry = hil_json("dry-run", "configs/paper_sim1.yaml", "--fast", *short)
     assert run["ticks"] == dry["ticks"] == 5000 and run["link"]["samples_lost"] == 0
     assert run["device"]["device_uid"] != dry["device"]["device_uid"]  # two devices
@@ -379,7 +381,8 @@ def test_hil_probe_bump_passes_against_the_c_device_serving_an_exported_plant(br
                             capture_output=True, text=True, timeout=120)
     assert export.returncode == 0, export.stderr
     dev = bridge("--lockstep", "--params", str(params))
-    probe = hil_json("probe", "configs/paper_exp1.yaml", "--port", dev.where, "--bump", "--yes")
+    probe = hil_json("probe", "configs/paper_exp1.yaml", "--port", dev.where, "--bump", "--yes",
+                     *sets(*STALL_SLACK))
     assert probe["bump"]["passed"], probe["bump"]
 
 

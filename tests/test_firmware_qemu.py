@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 from firmware_support import FIRMWARE
 from qemu_support import ARM_CC, QemuBridge, missing_tools, qemu_argv
-from runtime_support import SIM1, TRACKING_TARGETS, WATCHDOG_SLACK, sets
+from runtime_support import SIM1, STALL_SLACK, TRACKING_TARGETS, sets
 
 from hil.recording import open_recording
 
@@ -160,15 +160,16 @@ def test_hil_run_against_the_qemu_device_meets_the_tracking_targets_as_the_dry_r
     show; the counts rounded from them are what is compared, exactly, and with equal counts
     the controller's commands are equal too.
 
-    A lockstep device's watchdog runs on the wall clock: QEMU and the host share a loaded
-    machine, and a 20 ms stall is no subject here, so both runs get runtime_support's
-    WATCHDOG_SLACK (the samples do not depend on it while it does not fire)."""
+    A lockstep device's watchdog runs on the wall clock, and so does the host's link timeout:
+    QEMU and the host share a loaded machine, and a stall of 20 or 100 ms is no subject here,
+    so both runs get runtime_support's STALL_SLACK (the samples depend on neither while
+    neither fires)."""
     dev = qemu("--lockstep")  # the built-in preset: paper_sim1's
     targets = [((a, min(b, DURATION_S)), bound) for (a, b), bound in TRACKING_TARGETS
                if a < DURATION_S]
     assert targets, "no tracking target starts within the shortened run"
     windows = [arg for (a, b), _ in targets for arg in ("--window", f"{a:g}:{b:g}")]
-    short = [*sets(f"scenario.duration_s={DURATION_S}", *WATCHDOG_SLACK), *windows]
+    short = [*sets(f"scenario.duration_s={DURATION_S}", *STALL_SLACK), *windows]
     run = hil_json("run", SIM1, "--port", dev.where, "--yes", *short, "-o",
                    str(tmp_path / "qemu.mcap"))
     dry = hil_json("dry-run", SIM1, "--fast", *short, "-o", str(tmp_path / "dry.mcap"))
@@ -202,10 +203,10 @@ def test_hil_probe_bump_passes_against_the_qemu_device_serving_an_exported_plant
                             capture_output=True, text=True, timeout=120)
     assert export.returncode == 0, export.stderr
     dev = qemu("--lockstep", "--params", str(params))
-    # Its subject is the bump, not the watchdog, which in lockstep runs on the wall clock of a
-    # shared machine (a 20 ms one tripped once in a clean-clone CI run).
+    # Its subject is the bump, not the watchdog or the link timeout, which in lockstep run on
+    # the wall clock of a shared machine (each tripped once in a clean-clone CI run).
     probe = hil_json("probe", "configs/paper_exp1.yaml", "--port", dev.where, "--bump", "--yes",
-                     *sets(*WATCHDOG_SLACK))
+                     *sets(*STALL_SLACK))
     assert probe["bump"]["passed"], probe["bump"]
     assert "TRMS plant of the params file" in dev.stop()[1]
 
