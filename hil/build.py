@@ -17,8 +17,9 @@ from pathlib import Path
 from typing import Any
 
 from hil.config import Config, check_cross_fields, resolve_config
+from hil.config.schema import BACKSTEPPING_KINDS
 from hil.disturbances import ExternalTorque, LossOfEffectiveness, Schedule
-from hil.dobc import DobcController, gain_problems
+from hil.dobc import gain_problems
 from hil.errors import ConfigError
 from hil.estimator import TrmsEstimator
 from hil.plant import NO_DISTURBANCE, RotorMap, TrmsParams, make_rhs
@@ -27,9 +28,9 @@ from hil.rig import RigMap
 from hil.sensors import SensorModel
 from hil.trms_control import TrmsGains, build_trms_controller, nominal_beam_accel, trms_steps
 
-__all__ = ["load_config", "check", "plant_params", "truth_params", "truth_changes",
-           "trms_gains", "controller", "estimator", "rig_map", "sensor_model", "reference",
-           "schedule", "initial_state", "monitor"]
+__all__ = ["load_config", "check", "backstepping_structure", "plant_params", "truth_params",
+           "truth_changes", "trms_gains", "controller", "estimator", "rig_map", "sensor_model",
+           "reference", "schedule", "initial_state", "monitor"]
 
 
 def load_config(path: str | Path | None = None, overrides: Iterable[str] = (),
@@ -70,16 +71,20 @@ def check(cfg: Config) -> None:
     ConfigError
         The first check that fails, naming its key.
     """
-    gains = trms_gains(cfg)
-    steps = trms_steps(plant_params(cfg, check=False), gains,
-                       observer=cfg["controller.disturbance_observer"],
-                       integrator=cfg["controller.integrator"])
-    for name, problem in gain_problems(steps, gains.gamma):
-        key = {"gamma": "controller.gamma", "mu2": "controller.mu"}.get(
-            name, "controller." + name.replace("/", " / controller."))
-        raise ConfigError(key, problem)
+    structure = backstepping_structure(cfg)
     Ts = cfg.sample_time_s
-    for key in ("controller.gamma", "controller.mu", "estimator.bandwidth_rad_s"):
+    if structure is not None:
+        gains = trms_gains(cfg)
+        steps = trms_steps(plant_params(cfg, check=False), gains, observer=structure[0],
+                           integrator=structure[1])
+        for name, problem in gain_problems(steps, gains.gamma):
+            key = {"gamma": "controller.gamma", "mu2": "controller.mu"}.get(
+                name, "controller." + name.replace("/", " / controller."))
+            raise ConfigError(key, problem)
+        timed = ("controller.gamma", "controller.mu", "estimator.bandwidth_rad_s")
+    else:
+        timed = ("estimator.bandwidth_rad_s",)
+    for key in timed:
         if cfg[key] * Ts > 0.5:
             raise ConfigError(key, f"{cfg[key]} times the sample time {Ts:g} s is "
                               f"{cfg[key] * Ts:.3g}; keep it <= 0.5 so the sampled loop behaves "
@@ -87,7 +92,21 @@ def check(cfg: Config) -> None:
                               "the gain)")
     plant_params(cfg, check=True)
     truth_params(cfg, check=True)
+    if structure is None:
+        controller(cfg)  # a baseline's design (the LQR's Riccati equation) fails here
     check_cross_fields(cfg)
+
+
+def backstepping_structure(cfg: Config) -> tuple[bool, bool] | None:
+    """``(observer, integrator)`` of a kind built by ``hil.trms_control`` (dobc,
+    integral-backstepping, backstepping: what the kind has, less what the
+    ``controller.disturbance_observer`` and ``controller.integrator`` flags turn off), or
+    ``None`` for a baseline of ``hil.baselines`` (pid, lqr)."""
+    has = BACKSTEPPING_KINDS.get(cfg["controller.kind"])
+    if has is None:
+        return None
+    c = cfg["controller"]
+    return has[0] and bool(c["disturbance_observer"]), has[1] and bool(c["integrator"])
 
 
 def _rotor(pl: dict, which: str) -> RotorMap:
@@ -209,12 +228,29 @@ def trms_gains(cfg: Config) -> TrmsGains:
                      Lambda2=tuple(c["Lambda2"]), mu=c["mu"], gamma=c["gamma"])
 
 
-def controller(cfg: Config) -> DobcController:
+def controller(cfg: Config):
+    """The control law of ``controller.kind`` on the nominal plant (``plant.*``): a
+    ``hil.dobc.DobcController`` for the backstepping kinds, a ``hil.baselines`` controller
+    for pid and lqr. Each has ``initial_state``, ``step``, ``output`` and ``update`` with
+    the same arguments, and a state with the fields the recording reads
+    (``hil.baselines.ControlRecord``).
+
+    Raises
+    ------
+    ConfigError
+        A baseline whose design fails (the LQR's), naming the key.
+    """
     c = cfg["controller"]
-    return build_trms_controller(
-        plant_params(cfg, check=False), trms_gains(cfg), cfg.sample_time_s,
-        observer=c["disturbance_observer"], integrator=c["integrator"],
-        observer_input=c["observer_input"], saturation_compensation=c["saturation_compensation"])
+    p = plant_params(cfg, check=False)
+    structure = backstepping_structure(cfg)
+    if structure is not None:
+        return build_trms_controller(
+            p, trms_gains(cfg), cfg.sample_time_s, observer=structure[0],
+            integrator=structure[1], observer_input=c["observer_input"],
+            saturation_compensation=c["saturation_compensation"])
+    from hil import baselines
+
+    return baselines.build(c["kind"], p, c[c["kind"]], cfg.sample_time_s)
 
 
 def estimator(cfg: Config) -> TrmsEstimator:

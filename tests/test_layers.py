@@ -12,6 +12,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 CORE = ("hil.plant", "hil.estimator", "hil.dobc", "hil.dobc_reference", "hil.trms_control",
+        "hil.baselines",
         "hil.references", "hil.disturbances", "hil.sensors", "hil.rig", "hil.monitor",
         "hil.report", "hil.errors", "hil.outputs")
 """The pure core: models, estimator, controller, metrics. No I/O framework, no config."""
@@ -20,7 +21,8 @@ ABOVE_CORE = ("hil.config", "hil.build", "hil.pipeline", "hil.safety", "hil.sim_
               "hil.simulate", "hil.replay", "hil.monitor_eval", "hil.tick_topics",
               "hil.recording", "hil.runtime", "hil.commands", "hil.cli", "hil.plots",
               "trms_link")
-CONTROL_STACK = ("hil.build", "hil.pipeline", "hil.dobc", "hil.trms_control", "hil.estimator",
+CONTROL_STACK = ("hil.build", "hil.pipeline", "hil.dobc", "hil.trms_control", "hil.baselines",
+                 "hil.estimator",
                  "hil.plant", "hil.simulate", "hil.sim_device", "hil.replay",
                  "hil.monitor_eval", "hil.safety", "hil.tick_topics")
 IO_LIBRARIES = ("serial", "mcap", "yaml", "lz4", "zstandard", "subprocess", "socket",

@@ -9,6 +9,6 @@ arithmetic of ``hil simulate`` (``run.py`` says how and why).
 - ``hil.batch.metrics``  the report's metrics, folded as the run goes
 """
 
-from hil.batch.run import batch_key, simulate_batch
+from hil.batch.run import BATCH_KINDS, batch_key, simulate_batch, supports
 
-__all__ = ["simulate_batch", "batch_key"]
+__all__ = ["simulate_batch", "batch_key", "supports", "BATCH_KINDS"]

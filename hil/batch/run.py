@@ -81,14 +81,24 @@ def batch_key(cfg: Config) -> tuple:
         ("rk4_substeps", int(cfg["plant.rk4_substeps"])),
         ("sensors.ideal", ideal),
         ("tacho_noise", cfg["sensors.tacho_noise_rad_s"] > 0.0),
-        ("controller", bool(c["disturbance_observer"]), bool(c["integrator"]),
-         c["observer_input"], bool(c["saturation_compensation"])),
+        ("controller", c["kind"], build.backstepping_structure(cfg), c["observer_input"],
+         bool(c["saturation_compensation"])),
         ("estimator", None if ideal else (e["model"], e["deadband_counts"] > 0.0)),
         ("monitor", int(m["decimation"]) if m["enabled"] and not ideal else None),
         ("sinusoid_reference", cfg["scenario.reference.kind"] == "sinusoid"),
         ("rotors", rotors(build.plant_params(cfg, check=False)),
          rotors(build.truth_params(cfg, check=False))),
     )
+
+
+BATCH_KINDS = ("dobc", "integral-backstepping", "backstepping")
+"""The ``controller.kind`` values the batch simulator runs; a sweep runs the others one point
+at a time (``hil.sweep.executors.plan``)."""
+
+
+def supports(cfg: Config) -> bool:
+    """Whether :func:`simulate_batch` runs ``cfg`` (its ``controller.kind``)."""
+    return cfg["controller.kind"] in BATCH_KINDS
 
 
 def simulate_batch(cfgs: Sequence[Config], windows: Sequence[tuple[float, float]] = (),
@@ -126,6 +136,9 @@ def simulate_batch(cfgs: Sequence[Config], windows: Sequence[tuple[float, float]
     cfgs = list(cfgs)
     if not cfgs:
         return []
+    if not supports(cfgs[0]):
+        raise ValueError(f"controller.kind {cfgs[0]['controller.kind']}: the batch simulator "
+                         f"runs the kinds {', '.join(BATCH_KINDS)} (hil.batch.supports)")
     key = batch_key(cfgs[0])
     for i, cfg in enumerate(cfgs[1:], start=1):
         other = batch_key(cfg)
@@ -396,8 +409,8 @@ def _controllers(cfgs: Sequence[Config], nominal: Sequence) -> list[DobcConstant
     for cfg, p in zip(cfgs, nominal):
         c = cfg["controller"]
         gains = build.trms_gains(cfg)
-        steps = trms_steps(p, gains, observer=c["disturbance_observer"],
-                           integrator=c["integrator"])
+        observer, integrator = build.backstepping_structure(cfg)
+        steps = trms_steps(p, gains, observer=observer, integrator=integrator)
         lim = p.input_limit_v
         out.append(DobcConstants(steps, gains.gamma, cfg.sample_time_s, (-lim, -lim),
                                  (lim, lim), c["observer_input"], c["saturation_compensation"]))

@@ -32,8 +32,15 @@ from hil.errors import ConfigError
 if TYPE_CHECKING:
     from hil.config.record import Config
 
-__all__ = ["SCHEMA", "AsPlant", "TRUTH_EXCLUDED", "iter_schema", "schema_markdown",
-           "check_cross_fields"]
+__all__ = ["SCHEMA", "AsPlant", "TRUTH_EXCLUDED", "KINDS", "BACKSTEPPING_KINDS",
+           "iter_schema", "schema_markdown", "check_cross_fields"]
+
+KINDS = ("dobc", "integral-backstepping", "backstepping", "pid", "lqr")
+"""The values of ``controller.kind``: the paper's law and the baselines of docs/controller.md."""
+BACKSTEPPING_KINDS = {"dobc": (True, True), "integral-backstepping": (False, True),
+                      "backstepping": (False, False)}
+"""The kinds built by ``hil.trms_control``: ``(observer, integrator)`` each one has (the
+``controller.disturbance_observer`` and ``controller.integrator`` flags turn a part off)."""
 
 
 def _rotor(name: str) -> dict:
@@ -182,8 +189,15 @@ SCHEMA: dict = {
         }),
     },
     "controller": {
-        "disturbance_observer": Bool(True, "the step-2 disturbance observer on (eq. 78)"),
-        "integrator": Bool(True, "the step-2 integral action on (xi_2)"),
+        "kind": Choice("dobc", "the control law (docs/controller.md): dobc, the paper's; "
+                       "integral-backstepping, the same without the observer; backstepping, "
+                       "without observer and integrator; pid, decoupled PID per axis with "
+                       "gravity feed-forward; lqr, LQI on the model linearised at hover",
+                       KINDS),
+        "disturbance_observer": Bool(True, "the step-2 disturbance observer on (eq. 78), where "
+                                     "the kind has one (dobc); false turns it off"),
+        "integrator": Bool(True, "the step-2 integral action on (xi_2), where the kind has one "
+                           "(dobc, integral-backstepping); false turns it off"),
         "observer_input": Choice("realised", "what the observer sees as step 2's input: the "
                                  "realised thrust rho1(x3), or the paper's v2 (eq. 78)",
                                  ("realised", "virtual")),
@@ -194,6 +208,35 @@ SCHEMA: dict = {
         "Lambda2": Vector([1.0, 1.0], "Lambda2 (1/s^2), yaw and pitch", positive=False),
         "mu": Number(20.0, "observer gain mu_1 of eq. 78 (1/s)"),
         "gamma": Number(10.0, "command-filter cut-off (rad/s), eq. 79"),
+        "pid": {
+            "kp": Vector([2.0, 8.0], "kind pid: proportional gain (V/rad), yaw and pitch",
+                         positive=False, lo=0.0),
+            "ki": Vector([0.5, 4.0], "kind pid: integral gain (V/(rad s)), yaw and pitch",
+                         positive=False, lo=0.0),
+            "kd": Vector([2.0, 4.0], "kind pid: derivative gain (V s/rad) on the measured "
+                         "rate, yaw and pitch", positive=False, lo=0.0),
+            "derivative_filter_s": Vector([0.02, 0.02], "kind pid: time constant of the "
+                                          "derivative's first-order filter (s)", positive=True),
+            "tracking_s": Vector([1.0, 1.0], "kind pid: anti-windup back-calculation time "
+                                 "constant (s)", positive=True),
+            "feedforward": Bool(True, "kind pid: add the main-rotor voltage that holds the "
+                                "reference pitch against gravity (the model's thrust map "
+                                "inverted)"),
+        },
+        "lqr": {
+            "q_angle": Vector([10.0, 10.0], "kind lqr: weight of the yaw and pitch errors "
+                              "(1/rad^2)", positive=True),
+            "q_rate": Vector([1.0, 1.0], "kind lqr: weight of the yaw and pitch rates "
+                             "(s^2/rad^2)", positive=False, lo=0.0),
+            "q_rotor": Vector([0.0, 0.0], "kind lqr: weight of the tail and main rotors' lagged "
+                              "voltages (1/V^2)", positive=False, lo=0.0),
+            "q_integral": Vector([5.0, 5.0], "kind lqr: weight of the integrals of the yaw and "
+                                 "pitch errors (1/(rad^2 s^2))", positive=False, lo=0.0),
+            "r": Vector([1.0, 1.0], "kind lqr: weight of the tail and main inputs (1/V^2)",
+                        positive=True),
+            "hover_pitch_deg": Number(0.0, "kind lqr: the pitch (deg) of the hover the model is "
+                                      "linearised at"),
+        },
     },
     "estimator": {
         "bandwidth_rad_s": Number(5.0, "pole location of the beam-axis observers (rad/s)",

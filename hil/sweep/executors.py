@@ -185,14 +185,21 @@ def plan(cfgs: Sequence[Config], indices: Sequence[int], workers: int,
         engine("batch")  # raises the UsageError that says so
     if choice == "scalar" or not has_batch:
         return _cut("scalar", list(indices), chunk or _scalar_size(len(indices), workers))
-    key = engine("batch").batch_key
+    batch = importlib.import_module("hil.batch")
     groups: dict[tuple, list[int]] = {}
     for i in indices:
-        groups.setdefault(key(cfgs[i]), []).append(i)
+        groups.setdefault(batch.batch_key(cfgs[i]), []).append(i)
     tasks: list[Task] = []
     for members in groups.values():
         size = chunk or min(BATCH_MAX, math.ceil(len(members) / workers))
-        if choice == "auto" and size < BATCH_MIN:
+        if not batch.supports(cfgs[members[0]]):
+            if choice == "batch":
+                raise UsageError(f"--engine batch: controller.kind "
+                                 f"{cfgs[members[0]]['controller.kind']} has no batch engine "
+                                 f"(it runs {', '.join(batch.BATCH_KINDS)}); use --engine auto "
+                                 "or scalar")
+            tasks += _cut("scalar", members, chunk or _scalar_size(len(members), workers))
+        elif choice == "auto" and size < BATCH_MIN:
             tasks += _cut("scalar", members, chunk or _scalar_size(len(members), workers))
         else:
             tasks += _cut("batch", members, size)
