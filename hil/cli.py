@@ -28,6 +28,7 @@ COMMAND_MODULES = {
     "hil.commands.recover": ("recover",),
     "hil.commands.export_plant": ("export-plant",),
     "hil.commands.sweep": ("sweep",),
+    "hil.commands.compare": ("compare",),
 }
 """Command modules and the sub-commands each adds (a test checks the names)."""
 

@@ -1,0 +1,100 @@
+"""``hil compare``: the table is ``hil simulate``'s numbers for each kind, bad input is exit 2
+before anything runs, a failed run is a row, and --plot draws every run."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from runtime_support import SIM1, cli
+
+SHORT = ("--set", "scenario.duration_s=4", "--window", "1:4")
+
+
+def compare_json(*args: str) -> dict:
+    code, out, err = cli("compare", *args, "--jobs", "1", "--json")
+    assert code == 0, err
+    return json.loads(out)
+
+
+def test_each_row_is_what_hil_simulate_reports_for_its_kind():
+    got = compare_json(SIM1, "--kinds", "dobc,backstepping,integral-backstepping", *SHORT)
+    assert [r["kind"] for r in got["runs"]] == ["dobc", "backstepping", "integral-backstepping"]
+    for r in got["runs"]:
+        code, out, err = cli("simulate", SIM1, "--no-record", "--json", *SHORT, "--set",
+                             f"controller.kind={r['kind']}")
+        assert code == 0, err
+        alone = json.loads(out)
+        for key in ("windows", "overall", "saturation_fraction", "control_effort", "ticks"):
+            assert r[key] == alone[key], (r["kind"], key)
+        assert r["failed"] is None
+        assert f"controller.kind={r['kind']}" in r["overrides"]
+    # The kinds differ: a comparison of one law with itself would pass the loop above too.
+    yaw = {r["kind"]: r["windows"][0]["pitch"]["iae_deg_s"] for r in got["runs"]}
+    assert len(set(yaw.values())) == 3, yaw
+
+
+def test_several_configs_run_every_kind_each():
+    got = compare_json(SIM1, "configs/paper_sim2.yaml", "--kinds", "dobc,backstepping", *SHORT)
+    assert [(r["scenario"], r["kind"]) for r in got["runs"]] == [
+        ("paper_sim1", "dobc"), ("paper_sim1", "backstepping"),
+        ("paper_sim2", "dobc"), ("paper_sim2", "backstepping")]
+
+
+def test_without_kinds_each_config_runs_its_own():
+    got = compare_json(SIM1, *SHORT, "--set", "controller.kind=backstepping")
+    assert [r["kind"] for r in got["runs"]] == ["backstepping"]
+
+
+def test_the_text_table_names_every_run_and_window():
+    code, out, err = cli("compare", SIM1, "--kinds", "dobc,backstepping", "--jobs", "1", *SHORT)
+    assert code == 0, err
+    assert "dobc" in out and "backstepping" in out and "1:4" in out and "tv main" in out
+
+
+@pytest.mark.parametrize("args, message", [
+    (("--kinds", "dobc,fuzzy"), "unknown kind 'fuzzy'"),
+    (("--kinds", "dobc,dobc"), "named twice"),
+    (("--kinds", ","), "expected a comma-separated list"),
+    (("--set", "controller.kindd=pid"), "controller.kindd"),
+    (("--window", "5:1"), "--window"),
+    (("--jobs", "0"), "--jobs 0"),
+])
+def test_bad_input_is_exit_2_naming_it(args, message):
+    code, out, err = cli("compare", SIM1, *args)
+    assert code == 2, (out, err)
+    assert message in err and "Traceback" not in err
+
+
+def test_a_failed_run_is_a_row_not_the_end_of_the_comparison():
+    """A yaw limit just below 0: dobc undershoots the yaw by about 1 deg on the way from 60
+    deg and crosses it (at 1.8 s), backstepping stays above it and runs on."""
+    got = compare_json(SIM1, "--kinds", "dobc,backstepping", "--set", "scenario.duration_s=10",
+                       "--set", "limits.yaw_deg=[-0.7, 90]")
+    dobc, bs = got["runs"]
+    assert dobc["failed"] is not None and "limits.yaw_deg" in dobc["failed"]
+    assert dobc["ticks"] < 10_000
+    assert bs["failed"] is None and bs["ticks"] == 10_000
+
+
+def test_an_existing_plot_file_is_refused_before_anything_runs(tmp_path):
+    pytest.importorskip("matplotlib")
+    plot = tmp_path / "cmp.png"
+    plot.write_bytes(b"mine")
+    code, _, err = cli("compare", SIM1, "--kinds", "dobc", "--plot", str(plot), *SHORT)
+    assert code == 2 and "--plot" in err and plot.read_bytes() == b"mine"
+
+
+def test_plot_overlays_every_run_of_a_scenario(tmp_path):
+    pytest.importorskip("matplotlib")
+    from PIL import Image
+
+    plot = tmp_path / "cmp.png"
+    code, _, err = cli("compare", SIM1, "configs/paper_sim2.yaml", "--kinds",
+                       "dobc,backstepping", "--plot", str(plot), "--jobs", "1", *SHORT)
+    assert code == 0, err
+    for name in ("cmp_paper_sim1.png", "cmp_paper_sim2.png"):
+        with Image.open(tmp_path / name) as im:
+            assert im.size[0] > 1000 and im.size[1] > 800
+            # Drawn, not blank: many colours (two runs, reference, axes).
+            assert len(im.convert("RGB").getcolors(1 << 20)) > 50
