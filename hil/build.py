@@ -122,7 +122,7 @@ def _params(pl: dict) -> TrmsParams:
     """``TrmsParams`` of a resolved ``plant`` mapping."""
     scalars = {k: pl[k] for k in ("l_m", "l_t", "l_b", "l_cb", "r_ms", "r_ts", "m_mr", "m_m",
                                   "m_tr", "m_t", "m_cb", "m_b", "m_ms", "m_ts", "f_v", "f_h",
-                                  "g")}
+                                  "g", "yaw_inertia_scale", "pitch_inertia_scale")}
     return TrmsParams(**scalars, input_limit_v=pl["input_limit_v"],
                       centrifugal_term=pl["centrifugal_term"], tail=_rotor(pl, "tail"),
                       main=_rotor(pl, "main"))

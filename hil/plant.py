@@ -109,7 +109,15 @@ class RotorMap:
 
 @dataclass(frozen=True)
 class TrmsParams:
-    """Physical parameters of one TRMS (SI units); see trms_model.md §2 for sources."""
+    """Physical parameters of one TRMS (SI units); see trms_model.md §2 for sources.
+
+    ``yaw_inertia_scale`` and ``pitch_inertia_scale`` (> 0, default 1) are the beam's yaw and
+    pitch inertia relative to what the masses and lengths give (unmodelled shapes, cables):
+    they multiply ``D``, ``E``, ``F`` (hence ``J_h``, the gyroscopic ``D - E`` and the
+    Lagrangian ``K_cent = E - D``) and ``J_v``, and leave the gravity torque (``A``, ``B``,
+    ``C``, the paper's ``K_cent = A + B + C``) to the masses. A scale of 1.0 is exact: the
+    products are the masses' inertias bit for bit.
+    """
 
     l_m: float = 0.24
     l_t: float = 0.25
@@ -130,6 +138,8 @@ class TrmsParams:
     g: float = 9.81
     input_limit_v: float = 2.5
     centrifugal_term: str = "paper"
+    yaw_inertia_scale: float = 1.0
+    pitch_inertia_scale: float = 1.0
     tail: RotorMap = field(default_factory=lambda: RotorMap("tail"))
     main: RotorMap = field(default_factory=lambda: RotorMap("main"))
 
@@ -148,22 +158,24 @@ class TrmsParams:
 
     @property
     def D(self) -> float:
-        return self.m_b / 3 * self.l_b**2 + self.m_cb * self.l_cb**2
+        return self.yaw_inertia_scale * (self.m_b / 3 * self.l_b**2 + self.m_cb * self.l_cb**2)
 
     @property
     def E(self) -> float:
-        return (self.m_t / 3 + self.m_tr + self.m_ts) * self.l_t**2 + (
-            self.m_m / 3 + self.m_mr + self.m_ms
-        ) * self.l_m**2
+        return self.yaw_inertia_scale * (
+            (self.m_t / 3 + self.m_tr + self.m_ts) * self.l_t**2
+            + (self.m_m / 3 + self.m_mr + self.m_ms) * self.l_m**2
+        )
 
     @property
     def F(self) -> float:
-        return self.m_ms * self.r_ms**2 + self.m_ts / 2 * self.r_ts**2
+        return self.yaw_inertia_scale * (self.m_ms * self.r_ms**2 + self.m_ts / 2 * self.r_ts**2)
 
     @property
     def J_v(self) -> float:
-        """Pitch-axis inertia (kg m^2): the sum of the eight component inertias."""
-        return (
+        """Pitch-axis inertia (kg m^2): the sum of the eight component inertias, times
+        ``pitch_inertia_scale``."""
+        return self.pitch_inertia_scale * (
             self.m_mr * self.l_m**2
             + self.m_m * self.l_m**2 / 3
             + self.m_cb * self.l_cb**2
@@ -175,7 +187,7 @@ class TrmsParams:
         )
 
     def J_h(self, pitch: float) -> float:
-        """Yaw-axis inertia (kg m^2) at ``pitch`` (rad)."""
+        """Yaw-axis inertia (kg m^2) at ``pitch`` (rad), ``yaw_inertia_scale`` included."""
         s, c = math.sin(pitch), math.cos(pitch)
         return self.D * s * s + self.E * c * c + self.F
 
@@ -185,7 +197,8 @@ class TrmsParams:
 
         ``"paper"``: eq. 69's ``A + B + C`` (kg m; not an inertia, and the model then does not
         conserve energy); ``"lagrangian"``: ``E - D`` (kg m²), i.e. ``+½ dJ_h/dα_v Ω_h²``, the
-        term a Lagrangian derivation from the same ``J_h`` gives (docs/plant.md).
+        term a Lagrangian derivation from the same ``J_h`` gives (docs/plant.md), so it
+        scales with ``yaw_inertia_scale`` as ``J_h`` does; the paper's does not.
         """
         return self.A + self.B + self.C if self.centrifugal_term == "paper" else self.E - self.D
 

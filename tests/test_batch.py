@@ -397,3 +397,23 @@ def test_exact_metrics_hand_over_every_points_blocks_in_chunks():
         assert a.keys() == b.keys()
         assert all(b[k] == pytest.approx(v, rel=1e-12) for k, v in a.items()
                    if isinstance(v, float))
+
+
+def test_inertia_scales_nominal_and_true_agree_with_hil_simulate():
+    """The beam's inertia scales (the true plant's and the controller's model's), with the
+    Lagrangian centrifugal term that scales with the yaw inertia: every point is hil
+    simulate's bit for bit at every tick, and the scales do change the run."""
+    base = ["scenario.duration_s=1.5", "plant.centrifugal_term=lagrangian"]
+    cfgs = [load(SIM1, *base),
+            load(SIM1, *base, "truth.yaw_inertia_scale=1.3", "truth.pitch_inertia_scale=0.7"),
+            load(SIM1, *base, "truth.yaw_inertia_scale=0.72", "truth.pitch_inertia_scale=1.29",
+                 "scenario.seed=8"),
+            load(SIM1, *base, "plant.yaw_inertia_scale=1.1", "plant.pitch_inertia_scale=0.9",
+                 "truth.pitch_inertia_scale=1.2")]
+    assert len({batch_key(c) for c in cfgs}) == 1
+    got = batched(cfgs, [(0.5, 1.5)], exact=True)
+    for cfg, g in zip(cfgs, got):
+        assert_same_run(scalar(cfg, [(0.5, 1.5)]), g, exact=True)
+    states = [g[3] for g in got]
+    for other in states[1:]:
+        assert not np.array_equal(other[-1, :6], states[0][-1, :6])

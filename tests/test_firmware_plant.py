@@ -148,11 +148,19 @@ def _compare(py: list[tuple], c: list[tuple]) -> tuple[float, list[int]]:
     return worst, count_diffs
 
 
+INERTIA_SCALES = (  # the beam's inertias apart from its masses, with the centrifugal term
+    # that scales with them (E - D)
+    "truth.yaw_inertia_scale=1.2718", "truth.pitch_inertia_scale=0.7342",
+    "plant.centrifugal_term=lagrangian",
+)
+
+
 @pytest.mark.parametrize("config,overrides", [
     ("configs/paper_sim1.yaml", ()),
     ("configs/paper_exp1.yaml", ()),
     ("configs/paper_sim2.yaml", OTHER_PATHS),
-], ids=["paper_sim1", "paper_exp1", "paper_sim2-other-paths"])
+    ("configs/paper_sim1.yaml", INERTIA_SCALES),
+], ids=["paper_sim1", "paper_exp1", "paper_sim2-other-paths", "paper_sim1-inertia-scales"])
 def test_c_plant_matches_the_python_plant_over_60_s(driver, tmp_path, config, overrides):
     cfg = load_config(ROOT / config, overrides)
     assert cfg["sensors.tacho_noise_rad_s"] > 0  # the counts include Python's gauss draws
@@ -251,7 +259,7 @@ def test_export_refuses_an_existing_file_and_replaces_it_only_with_force(tmp_pat
     assert "exists; pass --force" in capsys.readouterr().err
     assert out.read_text() == "mine\n"
     assert main([*args, "--force"]) == 0
-    assert out.read_text().splitlines()[3] == "trms_plant 1"
+    assert out.read_text().splitlines()[3] == "trms_plant 2"
 
 
 def test_export_refuses_what_the_c_plant_cannot_hold_and_writes_nothing(tmp_path, capsys):
@@ -271,15 +279,22 @@ def test_export_refuses_what_the_c_plant_cannot_hold_and_writes_nothing(tmp_path
     (lambda t: t.replace("enc_sign 1 1", "enc_sign 1 0"), "enc_sign: expected 1 or -1, got '0'"),
     (lambda t: t + "l_t 0.25\n", "l_t: given twice"),
     (lambda t: t + "l_x 0.25\n", "key: expected a known key, got 'l_x'"),
-    (lambda t: t.replace("trms_plant 1", "trms_plant 2"), "expected format version 1"),
-    (lambda t: "plant:\n  preset: feedback-33-220\n", "expected the first line 'trms_plant 1'"),
+    (lambda t: t.replace("trms_plant 2", "trms_plant 3"), "expected format version 2"),
+    (lambda t: "\n".join(line for line in t.replace("trms_plant 2", "trms_plant 1").split("\n")
+                         if "inertia_scale" not in line),
+     "line 4: trms_plant: format version 1 is an older hil export-plant's (without the inertia "
+     "scales); this plant reads version 2: export the plant again"),
+    (lambda t: "plant:\n  preset: feedback-33-220\n", "expected the first line 'trms_plant 2'"),
     (lambda t: t.replace("main 30.0", "rudder 30.0"), "event: expected a rotor, tail or main"),
     (lambda t: t + "event external_torque yaw 1.0 0.1\n",
      "expected the events in the order of from_s"),
     (lambda t: t.replace("sample_time_s 0.001", "sample_time_s 0.0"),
      "sample_time_s: expected > 0, got 0"),
+    (lambda t: t.replace("pitch_inertia_scale 1.0", "pitch_inertia_scale -0.5"),
+     "pitch_inertia_scale: expected > 0, got -0.5"),
+    (lambda t: t.replace("yaw_inertia_scale 1.0\n", ""), "missing key yaw_inertia_scale"),
 ], ids=["missing", "not-a-number", "nan", "count", "sign", "twice", "unknown", "version",
-        "yaml", "rotor", "order", "range"])
+        "old-version", "yaml", "rotor", "order", "range", "scale-range", "scale-missing"])
 def test_the_c_loader_names_the_line_key_and_value_it_refuses(driver, tmp_path, edit, message):
     good = _export(tmp_path, "configs/paper_sim1.yaml").read_text()
     bad = tmp_path / "bad.params"

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import re
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -197,6 +198,69 @@ def test_loss_of_effectiveness_and_external_torque(preset_params, rhs):
     loaded = rhs(x, 1.0, 2.0, Disturbance(torque_pitch_nm=-0.015, torque_yaw_nm=0.01))
     assert loaded[3] - healthy[3] == pytest.approx(-0.015 / p.J_v)
     assert loaded[2] - healthy[2] == pytest.approx(0.01 / p.J_h(0))
+
+
+# --- inertia scales: the beam's inertia apart from its masses ---------------------------------
+
+def test_inertia_scales_change_the_inertias_and_not_the_gravity(preset_params):
+    p = preset_params
+    q = replace(p, yaw_inertia_scale=1.3, pitch_inertia_scale=0.75)
+    for name, scale in (("D", 1.3), ("E", 1.3), ("F", 1.3), ("J_v", 0.75)):
+        assert getattr(q, name) == pytest.approx(scale * getattr(p, name), rel=1e-15)
+    for a in (-0.6, 0.0, 0.4, math.pi / 2):
+        assert q.J_h(a) == pytest.approx(1.3 * p.J_h(a), rel=1e-15)
+    assert (q.A, q.B, q.C) == (p.A, p.B, p.C)
+    assert q.rest_pitch() == p.rest_pitch()
+    assert q.K_cent == p.K_cent  # the paper's A + B + C: no inertia
+    lag_p, lag_q = (replace(r, centrifugal_term="lagrangian") for r in (p, q))
+    assert lag_q.K_cent == pytest.approx(1.3 * lag_p.K_cent, rel=1e-14)  # E - D = ½ dJ_h/dα
+
+
+def test_inertia_scales_slow_the_beam_and_keep_its_rest(preset_params):
+    p = preset_params
+    q = replace(p, yaw_inertia_scale=1.3, pitch_inertia_scale=0.75)
+    fp, fq = make_rhs(p), make_rhs(q)
+    rest = (0.0, p.rest_pitch(), 0.0, 0.0, 0.0, 0.0)
+    assert fq(rest, 0.0, 0.0, NO_DISTURBANCE)[3] == pytest.approx(0.0, abs=1e-15)
+    # away from rest: the pitch torques (thrust, friction, gravity, the paper's centrifugal
+    # term) are the same, so the acceleration is 1/scale; on yaw all torques are the same
+    # but the beam's own gyroscopic one, -w_h w_v 2 (D - E) s c, which scales with J_h
+    x = (0.2, -0.3, 0.4, -0.25, 1.1, 1.7)
+    dp, dq = fp(x, 1.5, 2.0, NO_DISTURBANCE), fq(x, 1.5, 2.0, NO_DISTURBANCE)
+    assert dq[3] == pytest.approx(dp[3] / 0.75, rel=1e-13)
+    s, c = math.sin(x[1]), math.cos(x[1])
+    gyro = -x[2] * x[3] * 2.0 * (p.D - p.E) * s * c
+    assert dq[2] * q.J_h(x[1]) - dp[2] * p.J_h(x[1]) == pytest.approx(0.3 * gyro, rel=1e-12)
+    assert gyro != 0.0
+    assert dq[:2] == dp[:2] and dq[4:] == dp[4:]
+    # a small swing about the same rest (0.02 rad) has the linearised beam's quarter period
+    # with J = scale J_v: gravity's stiffness k and the friction's decay sigma unchanged
+    a = p.rest_pitch()
+    k = p.g * ((p.A - p.B) * math.sin(a) + p.C * math.cos(a))
+    for scale in (0.75, 1.0, 1.3):
+        xs = run((0.0, a + 0.02, 0.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.001, 3000,
+                 make_rhs(replace(p, pitch_inertia_scale=scale)))
+        e = xs[:, 1] - a
+        n = int(np.flatnonzero(e <= 0.0)[0])
+        crossing = 0.001 * (n - 1 + e[n - 1] / (e[n - 1] - e[n]))  # the first time at rest
+        J = scale * p.J_v
+        sigma = p.f_v / (2.0 * J)
+        w = math.sqrt(k / J - sigma * sigma)
+        assert crossing == pytest.approx((math.pi - math.atan(w / sigma)) / w, rel=1e-4)
+
+
+def test_inertia_scales_from_the_config_default_one_and_refuse_zero():
+    cfg = load_config(CONFIGS / "paper_sim1.yaml",
+                      ["truth.yaw_inertia_scale=1.2", "truth.pitch_inertia_scale=0.8"])
+    nominal, true = build.plant_params(cfg), build.truth_params(cfg)
+    assert (nominal.yaw_inertia_scale, nominal.pitch_inertia_scale) == (1.0, 1.0)
+    assert (true.yaw_inertia_scale, true.pitch_inertia_scale) == (1.2, 0.8)
+    assert true.J_v == pytest.approx(0.8 * nominal.J_v, rel=1e-15)
+    assert true.J_h(0.1) == pytest.approx(1.2 * nominal.J_h(0.1), rel=1e-15)
+    assert nominal.J_v == TrmsParams().J_v  # the default 1.0 is the masses' inertia exactly
+    for key in ("plant.yaw_inertia_scale", "truth.pitch_inertia_scale"):
+        with pytest.raises(ConfigError, match=re.escape(key)):
+            load_config(CONFIGS / "paper_sim1.yaml", [f"{key}=0"])
 
 
 # --- reaction torques (eq. 69's last terms, the d1 of eq. 76) --------------------------------

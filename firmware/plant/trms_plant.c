@@ -298,10 +298,14 @@ static void bind_constants(trms_plant *p)
     double A = (q->m_t / 2.0 + q->m_tr + q->m_ts) * q->l_t;
     double B = (q->m_m / 2.0 + q->m_mr + q->m_ms) * q->l_m;
     double C = q->m_b / 2.0 * q->l_b + q->m_cb * q->l_cb;
-    double D = q->m_b / 3.0 * pow(q->l_b, 2.0) + q->m_cb * pow(q->l_cb, 2.0);
-    double E = (q->m_t / 3.0 + q->m_tr + q->m_ts) * pow(q->l_t, 2.0)
-               + (q->m_m / 3.0 + q->m_mr + q->m_ms) * pow(q->l_m, 2.0);
-    double F = q->m_ms * pow(q->r_ms, 2.0) + q->m_ts / 2.0 * pow(q->r_ts, 2.0);
+    /* The inertias times their scales (TrmsParams.D, E, F, J_v): the gravity's A, B, C not. */
+    double D = q->yaw_inertia_scale
+               * (q->m_b / 3.0 * pow(q->l_b, 2.0) + q->m_cb * pow(q->l_cb, 2.0));
+    double E = q->yaw_inertia_scale
+               * ((q->m_t / 3.0 + q->m_tr + q->m_ts) * pow(q->l_t, 2.0)
+                  + (q->m_m / 3.0 + q->m_mr + q->m_ms) * pow(q->l_m, 2.0));
+    double F = q->yaw_inertia_scale
+               * (q->m_ms * pow(q->r_ms, 2.0) + q->m_ts / 2.0 * pow(q->r_ts, 2.0));
     double speed_gain_tail = tr->speed_full_scale_rad_s / tr->full_scale_v;
     double speed_gain_main = mr->speed_full_scale_rad_s / mr->full_scale_v;
     p->A_B = A - B;
@@ -311,14 +315,15 @@ static void bind_constants(trms_plant *p)
     p->E = E;
     p->F = F;
     p->D_E2 = 2.0 * (D - E);
-    p->J_v = q->m_mr * pow(q->l_m, 2.0)
-             + q->m_m * pow(q->l_m, 2.0) / 3.0
-             + q->m_cb * pow(q->l_cb, 2.0)
-             + q->m_b * pow(q->l_b, 2.0) / 3.0
-             + q->m_tr * pow(q->l_t, 2.0)
-             + q->m_t * pow(q->l_t, 2.0) / 3.0
-             + q->m_ms * (pow(q->r_ms, 2.0) / 2.0 + pow(q->l_m, 2.0))
-             + q->m_ts * (pow(q->r_ts, 2.0) + pow(q->l_t, 2.0));
+    p->J_v = q->pitch_inertia_scale
+             * (q->m_mr * pow(q->l_m, 2.0)
+                + q->m_m * pow(q->l_m, 2.0) / 3.0
+                + q->m_cb * pow(q->l_cb, 2.0)
+                + q->m_b * pow(q->l_b, 2.0) / 3.0
+                + q->m_tr * pow(q->l_t, 2.0)
+                + q->m_t * pow(q->l_t, 2.0) / 3.0
+                + q->m_ms * (pow(q->r_ms, 2.0) / 2.0 + pow(q->l_m, 2.0))
+                + q->m_ts * (pow(q->r_ts, 2.0) + pow(q->l_t, 2.0)));
     p->rxn_h = mr->inertia_kg_m2 / mr->time_constant_s * speed_gain_main;
     p->rxn_v = tr->inertia_kg_m2 / tr->time_constant_s * speed_gain_tail;
     p->Jmr_kv = mr->inertia_kg_m2 * speed_gain_main;
@@ -375,6 +380,8 @@ static const field FIELDS[] = {
     {"f_v", FT_DOUBLE, AT(f_v), 1}, {"f_h", FT_DOUBLE, AT(f_h), 1},
     {"g", FT_DOUBLE, AT(g), 1},
     {"input_limit_v", FT_DOUBLE, AT(input_limit_v), 1},
+    {"yaw_inertia_scale", FT_DOUBLE, AT(yaw_inertia_scale), 1},
+    {"pitch_inertia_scale", FT_DOUBLE, AT(pitch_inertia_scale), 1},
     {"centrifugal_term", FT_CENTRIFUGAL, AT(centrifugal_term), 1},
     ROTOR_FIELDS(tail),
     ROTOR_FIELDS(main),
@@ -391,6 +398,9 @@ static const field FIELDS[] = {
     {"event", FT_EVENT, 0, 0},
 };
 #define N_FIELDS ((int)(sizeof FIELDS / sizeof FIELDS[0]))
+#define STRINGIFY_(x) #x
+#define STRINGIFY(x) STRINGIFY_(x)
+#define VERSION_TEXT STRINGIFY(TRMS_PLANT_FORMAT_VERSION)
 #define MAX_TOKENS (TRMS_PLANT_MAX_COEFFS + 2)
 #define MAX_LINE 1024
 
@@ -501,10 +511,16 @@ static int parse_values(parser *ps, const field *f, char **tok, int n, trms_plan
         const char *t = tok[i + 1];
         switch (f->type) {
         case FT_FORMAT:
-            if (parse_long(ps, f->key, t, TRMS_PLANT_FORMAT_VERSION, TRMS_PLANT_FORMAT_VERSION,
-                           "format version 1 (written by this version's hil export-plant)",
-                           &v))
+            if (parse_long(ps, f->key, t, 1, TRMS_PLANT_FORMAT_VERSION, "format version "
+                           VERSION_TEXT " (written by this version's hil export-plant)", &v))
                 return -1;
+            if (v < TRMS_PLANT_FORMAT_VERSION) {
+                snprintf(ps->error, TRMS_PLANT_ERROR_LEN, "line %d: trms_plant: format version "
+                         "%lld is an older hil export-plant's (without the inertia scales); "
+                         "this plant reads version " VERSION_TEXT ": export the plant again",
+                         ps->line, v);
+                return -1;
+            }
             break;
         case FT_DOUBLE:
             if (parse_double(ps, f->key, t, (double *)(void *)base + i))
@@ -584,8 +600,8 @@ static int parse_line(parser *ps, char *line, int seen[], trms_plant_params *q)
     if (n < 0)
         return fail(ps, "line", "more values than any key takes", NULL);
     if (!seen[0] && strcmp(tok[0], "trms_plant") != 0)
-        return fail(ps, "trms_plant", "the first line 'trms_plant 1' (a file written by hil "
-                    "export-plant)", tok[0]);
+        return fail(ps, "trms_plant", "the first line 'trms_plant " VERSION_TEXT "' (a file "
+                    "written by hil export-plant)", tok[0]);
     for (i = 0; i < N_FIELDS; i++) {
         if (strcmp(tok[0], FIELDS[i].key) == 0) {
             if (seen[i] && FIELDS[i].type != FT_EVENT)
@@ -645,6 +661,10 @@ static int check_params(const trms_plant_params *q, char *error)
     int i;
     if (!(q->sample_time_s > 0.0))
         return out_of_range(error, "sample_time_s", q->sample_time_s, "> 0");
+    if (!(q->yaw_inertia_scale > 0.0))
+        return out_of_range(error, "yaw_inertia_scale", q->yaw_inertia_scale, "> 0");
+    if (!(q->pitch_inertia_scale > 0.0))
+        return out_of_range(error, "pitch_inertia_scale", q->pitch_inertia_scale, "> 0");
     if (!(q->tail.full_scale_v > 0.0))
         return out_of_range(error, "tail.full_scale_v", q->tail.full_scale_v, "> 0");
     if (!(q->main.full_scale_v > 0.0))

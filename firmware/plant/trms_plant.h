@@ -18,7 +18,8 @@
 #include <stddef.h>
 #include <stdint.h>
 
-#define TRMS_PLANT_FORMAT_VERSION 1  /* the `trms_plant N` line of a params file */
+#define TRMS_PLANT_FORMAT_VERSION 2  /* the `trms_plant N` line of a params file; 2: the
+                                      * inertia scales (a version-1 file has none) */
 #define TRMS_PLANT_MAX_COEFFS 16     /* polynomial thrust map coefficients per rotor */
 #define TRMS_PLANT_MAX_EVENTS 32     /* disturbance events of a schedule */
 #define TRMS_PLANT_ERROR_LEN 200
@@ -59,6 +60,9 @@ typedef struct {
     double f_v, f_h;               /* friction (N m s/rad) */
     double g;                      /* gravity (m/s^2) */
     double input_limit_v;          /* the device clamps its outputs to +- this (V) */
+    double yaw_inertia_scale;      /* multiplies D, E, F: the beam's yaw inertia relative to
+                                    * what the masses and lengths give */
+    double pitch_inertia_scale;    /* multiplies J_v, likewise; A, B, C stay the masses' */
     int centrifugal_term;          /* TRMS_CENTRIFUGAL_* */
     trms_rotor_params tail, main;
     double x0[6];                  /* initial state: yaw, pitch (rad), rates (rad/s), u (V) */

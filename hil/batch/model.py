@@ -193,7 +193,9 @@ class PlantArrays(PerPoint):
     Parameters
     ----------
     params : sequence of TrmsParams
-        One plant per point.
+        One plant per point. Its inertias are taken from the properties ``D``, ``E``, ``F``,
+        ``J_v``, ``K_cent`` (the inertia scales included, as ``make_rhs`` takes them), so
+        the scaled plant's constants are the scalar plant's bits.
     """
 
     def __init__(self, params: Sequence[TrmsParams]):

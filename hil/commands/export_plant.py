@@ -26,8 +26,10 @@ from hil.sim_device import TrmsPlantPort
 __all__ = ["add_parser", "run", "plant_entries", "render_text", "render_c_header",
            "FORMAT_VERSION"]
 
-FORMAT_VERSION = 1
-"""The ``trms_plant N`` line; ``TRMS_PLANT_FORMAT_VERSION`` in trms_plant.h."""
+FORMAT_VERSION = 2
+"""The ``trms_plant N`` line; ``TRMS_PLANT_FORMAT_VERSION`` in trms_plant.h. 2: the keys
+``yaw_inertia_scale`` and ``pitch_inertia_scale`` (a version-1 file has neither and is
+refused by name: export it again)."""
 
 MAX_COEFFS, MAX_EVENTS = 16, 32
 """What the C plant's fixed arrays hold (``TRMS_PLANT_MAX_*`` in trms_plant.h)."""
@@ -36,7 +38,8 @@ INT32_MAX = 2**31 - 1
 MAX_SUBSTEPS = 1_000_000
 
 _SCALARS = ("l_m", "l_t", "l_b", "l_cb", "r_ms", "r_ts", "m_mr", "m_m", "m_tr", "m_t", "m_cb",
-            "m_b", "m_ms", "m_ts", "f_v", "f_h", "g", "input_limit_v")
+            "m_b", "m_ms", "m_ts", "f_v", "f_h", "g", "input_limit_v", "yaw_inertia_scale",
+            "pitch_inertia_scale")
 _ROTOR = ("full_scale_v", "a", "b_pos", "b_neg", "coeffs", "thrust_scale",
           "speed_full_scale_rad_s", "time_constant_s", "inertia_kg_m2")
 _C_NAMES = {"split_quadratic": "TRMS_ROTOR_SPLIT_QUADRATIC", "polynomial": "TRMS_ROTOR_POLYNOMIAL",

@@ -136,6 +136,14 @@ SCHEMA: dict = {
         "centrifugal_term": Choice("paper", "pitch centrifugal torque: eq. 69's (A+B+C) "
                                    "or the energy-conserving Lagrangian (E-D) (docs/plant.md)",
                                    ("paper", "lagrangian")),
+        "yaw_inertia_scale": Number(1.0, "the beam's yaw inertia relative to what the masses "
+                                    "and lengths give (unmodelled shapes, cables): multiplies "
+                                    "D, E, F; the gravity torque stays the masses' (1)",
+                                    lo=0, lo_open=True),
+        "pitch_inertia_scale": Number(1.0, "the beam's pitch inertia relative to what the "
+                                      "masses and lengths give (unmodelled shapes, cables): "
+                                      "multiplies J_v; the gravity torque stays the masses' (1)",
+                                      lo=0, lo_open=True),
         "rotor_slope_min_n_per_v": Number(
             0.01, "smallest thrust slope dF/du allowed over the input range (N/V): "
             "Assumption 2", lo=0, lo_open=True),
