@@ -29,6 +29,7 @@ COMMAND_MODULES = {
     "hil.commands.export_plant": ("export-plant",),
     "hil.commands.sweep": ("sweep",),
     "hil.commands.compare": ("compare",),
+    "hil.commands.tune": ("tune",),
 }
 """Command modules and the sub-commands each adds (a test checks the names)."""
 

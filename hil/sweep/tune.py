@@ -1,0 +1,185 @@
+"""Tuning a controller kind on the nominal plant: one objective and one budget for every kind.
+
+A baseline tuned badly proves nothing, and one tuned harder than the paper's law proves
+little more. So every kind gets the same treatment (``hil tune KIND``):
+
+- **Points**: the kind's current gains (the schema's defaults, point 0) and ``budget`` random
+  points drawn from its search space :data:`SPACES` (each gain log-uniform over its range, each
+  axis of a per-axis gain drawn on its own), seeded.
+- **Runs**: every point on paper_sim1 and paper_sim2 as they are (the nominal plant, 60 s,
+  the scenario's noise), through the sweep's engines: each row is a ``hil simulate`` of its
+  flags.
+- **Objective** (:func:`objective`): the sum, over yaw and pitch, of paper_sim1's max |e| over
+  [15, 30) s divided by 1.0 deg and over [50, 60) s divided by 0.5 deg, and paper_sim2's RMSE
+  over [20, 60) s divided by 1.0 deg (yaw) and 1.5 deg (pitch): each metric over the
+  project's target for it, so a point that meets every target scores at most 6. A point that
+  fails in either scenario (a limit, divergence) scores infinity.
+
+The lowest score wins; :func:`render` writes it as a config layer (``configs/tuned/``).
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+__all__ = ["SPACES", "TARGETS", "Candidate", "objective", "draw", "tune", "render"]
+
+SPACES: dict[str, dict[str, tuple[float, float, int]]] = {
+    # key (under controller.) -> (low, high, axes): 2 draws a yaw and a pitch value.
+    "dobc": {"A1": (0.5, 5.0, 2), "A2": (1.0, 15.0, 2), "A3": (3.0, 40.0, 2),
+             "Lambda2": (0.1, 5.0, 2), "mu": (5.0, 100.0, 1), "gamma": (5.0, 50.0, 1)},
+    "integral-backstepping": {"A1": (0.5, 5.0, 2), "A2": (1.0, 15.0, 2), "A3": (3.0, 40.0, 2),
+                              "Lambda2": (0.1, 5.0, 2), "gamma": (5.0, 50.0, 1)},
+    "backstepping": {"A1": (0.5, 5.0, 2), "A2": (1.0, 15.0, 2), "A3": (3.0, 40.0, 2),
+                     "gamma": (5.0, 50.0, 1)},
+    "pid": {"pid.kp": (0.3, 30.0, 2), "pid.ki": (0.05, 20.0, 2), "pid.kd": (0.3, 30.0, 2),
+            "pid.derivative_filter_s": (0.005, 0.2, 2), "pid.tracking_s": (0.1, 10.0, 2)},
+    "lqr": {"lqr.q_angle": (0.5, 500.0, 2), "lqr.q_rate": (0.01, 50.0, 2),
+            "lqr.q_rotor": (0.001, 10.0, 2), "lqr.q_integral": (0.05, 500.0, 2),
+            "lqr.r": (0.05, 20.0, 2)},
+}
+"""Each kind's search space: every gain it has that shapes the loop, ranges about a decade
+either side of the defaults (the paper's for the backstepping kinds)."""
+
+SCENARIOS = (("paper_sim1.yaml", ((15.0, 30.0), (50.0, 60.0))),
+             ("paper_sim2.yaml", ((20.0, 60.0),)))
+
+TARGETS = ((0, 0, "max_abs_err_deg", 1.0, 1.0), (0, 1, "max_abs_err_deg", 0.5, 0.5),
+           (1, 0, "rmse_deg", 1.0, 1.5))
+"""``(scenario, window, metric, yaw target, pitch target)`` of the objective."""
+
+
+@dataclass
+class Candidate:
+    """One point of a tuning: its ``--set`` overrides, the two scenarios' reports, its
+    score."""
+
+    index: int
+    overrides: tuple[str, ...]
+    reports: tuple[dict, dict] | None = None
+    score: float = math.inf
+
+
+def objective(reports: Sequence[dict]) -> float:
+    """The score of a point from its paper_sim1 and paper_sim2 reports (``hil simulate
+    --json`` with the windows of :data:`SCENARIOS` and ``failed``): the module's objective."""
+    if any(r.get("failed") for r in reports):
+        return math.inf
+    total = 0.0
+    for scen, win, metric, t_yaw, t_pitch in TARGETS:
+        w = reports[scen]["windows"][win]
+        for axis, target in (("yaw", t_yaw), ("pitch", t_pitch)):
+            v = w[axis][metric]
+            if v is None or not math.isfinite(v):
+                return math.inf
+            total += v / target
+    return total
+
+
+def _fmt(v: float) -> str:
+    return f"{v:.4g}"
+
+
+def draw(kind: str, budget: int, seed: int) -> list[tuple[str, ...]]:
+    """The overrides of every point: ``()`` (the defaults), then ``budget`` random ones."""
+    space = SPACES[kind]
+    rng = random.Random(f"hil tune {kind} {seed}")
+    points: list[tuple[str, ...]] = [()]
+    for _ in range(budget):
+        sets = []
+        for key, (lo, hi, axes) in space.items():
+            vals = [math.exp(rng.uniform(math.log(lo), math.log(hi))) for _ in range(axes)]
+            text = _fmt(vals[0]) if axes == 1 else "[" + ", ".join(map(_fmt, vals)) + "]"
+            sets.append(f"controller.{key}={text}")
+        points.append(tuple(sets))
+    return points
+
+
+def tune(kind: str, budget: int, seed: int, executor, configs_dir: Path,
+         progress=None) -> list[Candidate]:
+    """Run every point of :func:`draw` on both scenarios; the candidates best first.
+
+    Parameters
+    ----------
+    kind : str
+        A ``controller.kind`` of :data:`SPACES`.
+    budget, seed : int
+        Random points and their seed.
+    executor : LocalPool or DaskCluster
+        Where the chunks run (``hil.sweep.executors``).
+    configs_dir : Path
+        Where paper_sim1.yaml and paper_sim2.yaml are.
+    progress : callable, optional
+        ``progress(done, total)`` after each chunk.
+
+    Raises
+    ------
+    UsageError
+        A point whose config is refused (naming it), before anything runs.
+    """
+    from hil.build import load_config
+    from hil.errors import ConfigError, UsageError
+    from hil.sweep.executors import plan
+
+    cands = [Candidate(i, (f"controller.kind={kind}", *sets))
+             for i, sets in enumerate(draw(kind, budget, seed))]
+    per_scenario = []
+    for name, windows in SCENARIOS:
+        path = configs_dir / name
+        cfgs = []
+        for c in cands:
+            try:
+                cfgs.append(load_config(path, list(c.overrides)))
+            except ConfigError as exc:  # a draw the model refuses: the space is wrong
+                raise UsageError(f"point {c.index} ({' '.join(c.overrides)}): {exc}") from None
+        per_scenario.append((cfgs, windows))
+    total = sum(len(cfgs) for cfgs, _ in per_scenario)
+    done = 0
+    results: list[list[dict | None]] = []
+    for cfgs, windows in per_scenario:
+        out: list[dict | None] = [None] * len(cfgs)
+        tasks = plan(cfgs, range(len(cfgs)), executor.workers)
+        for idxs, reps in executor.run(cfgs, tasks, list(windows)):
+            for i, rep in zip(idxs, reps):
+                out[i] = rep
+            done += len(idxs)
+            if progress is not None:
+                progress(done, total)
+        results.append(out)
+    for c, r1, r2 in zip(cands, *results):
+        c.reports = (r1, r2)
+        c.score = objective((r1, r2))
+    return sorted(cands, key=lambda c: (c.score, c.index))
+
+
+def render(kind: str, best: Candidate, default: Candidate, budget: int, seed: int,
+           command: str) -> str:
+    """The winner as a config layer (YAML), with how it was found in its header."""
+    lines = [f"# Tuned gains of controller.kind {kind}: hil tune (hil/sweep/tune.py).",
+             f"# Written by: {command}",
+             f"# Budget: the defaults and {budget} random points (seed {seed}), each on "
+             "paper_sim1 and paper_sim2,",
+             "# nominal plant. Objective (lower is better; every target met scores <= 6):",
+             "#   sim1 max|e| [15,30)/1.0 deg + sim1 max|e| [50,60)/0.5 deg + sim2 RMSE "
+             "[20,60)/(1.0 yaw, 1.5 pitch) deg,",
+             "#   summed over yaw and pitch; a failed run scores infinity.",
+             f"# Score of the defaults: {default.score:.4g}; of these gains: {best.score:.4g} "
+             f"(point {best.index}).",
+             "controller:", f"  kind: {kind}"]
+    nested: dict[str, list[str]] = {}
+    for o in best.overrides[1:]:
+        key, value = o.split("=", 1)
+        key = key[len("controller."):]
+        if "." in key:
+            section, name = key.split(".", 1)
+            nested.setdefault(section, []).append(f"    {name}: {value}")
+        else:
+            lines.append(f"  {key}: {value}")
+    for section, entries in nested.items():
+        lines.append(f"  {section}:")
+        lines += entries
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,79 @@
+"""``hil tune``: one objective and one budget for every kind, the points drawn reproducibly
+inside the kind's space, the winner a config layer whose numbers ``hil simulate`` gives."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+import yaml
+from runtime_support import cli
+
+from hil.build import load_config
+from hil.sweep.tune import SCENARIOS, SPACES, draw, objective
+
+
+def _report(v: float, failed: str | None = None) -> dict:
+    w = {"yaw": {"max_abs_err_deg": v, "rmse_deg": v}, "pitch": {"max_abs_err_deg": v,
+                                                                "rmse_deg": v}}
+    return {"windows": [w, w], "failed": failed}
+
+
+def test_a_point_at_every_target_scores_six_and_a_failure_infinity():
+    sim1 = {"windows": [{"yaw": {"max_abs_err_deg": 1.0}, "pitch": {"max_abs_err_deg": 1.0}},
+                        {"yaw": {"max_abs_err_deg": 0.5}, "pitch": {"max_abs_err_deg": 0.5}}],
+            "failed": None}
+    sim2 = {"windows": [{"yaw": {"rmse_deg": 1.0}, "pitch": {"rmse_deg": 1.5}}], "failed": None}
+    assert objective((sim1, sim2)) == pytest.approx(6.0)
+    assert objective((_report(0.1), _report(0.1))) == pytest.approx(
+        0.1 / 1.0 * 2 + 0.1 / 0.5 * 2 + 0.1 / 1.0 + 0.1 / 1.5)
+    assert objective((_report(0.1), _report(0.1, "t = 3 s: pitch outside"))) == math.inf
+    assert objective((_report(float("nan")), _report(0.1))) == math.inf
+
+
+@pytest.mark.parametrize("kind", sorted(SPACES))
+def test_draws_are_seeded_inside_the_space_and_valid_configs(kind):
+    points = draw(kind, 20, seed=3)
+    assert points == draw(kind, 20, seed=3) and points != draw(kind, 20, seed=4)
+    assert points[0] == () and len(points) == 21
+    for sets in points[1:]:
+        cfg = load_config(None, [f"controller.kind={kind}", *sets])  # the model's checks too
+        for key, (lo, hi, axes) in SPACES[kind].items():
+            value = cfg[f"controller.{key}"]
+            values = value if isinstance(value, list) else [value]
+            assert len(values) == (2 if axes == 2 or isinstance(value, list) else 1)
+            # log-uniform draws printed to 4 digits: inside the range up to that rounding
+            assert all(lo * 0.9995 <= v <= hi * 1.0005 for v in values), (key, values)
+
+
+def test_the_winner_is_a_config_layer_that_hil_simulate_reproduces(tmp_path):
+    out = tmp_path / "bs.yaml"
+    code, stdout, err = cli("tune", "backstepping", "--budget", "2", "--seed", "5", "--jobs",
+                            "1", "-o", str(out), "--json", timeout_s=300)
+    assert code == 0, err
+    ranking = json.loads(stdout)["ranking"]
+    best = ranking[0]
+    assert [r["score"] for r in ranking] == sorted(r["score"] for r in ranking)
+    layer = yaml.safe_load(out.read_text())
+    assert layer["controller"]["kind"] == "backstepping"
+    overrides = [f"controller.kind={layer['controller']['kind']}"]
+    for key, value in layer["controller"].items():
+        if key != "kind":
+            overrides.append(f"controller.{key}={value}")
+    assert sorted(overrides[1:]) == sorted(best["overrides"])
+    reports = []
+    for (name, windows) in SCENARIOS:
+        wins = [a for lo, hi in windows for a in ("--window", f"{lo:g}:{hi:g}")]
+        code, rep, err = cli("simulate", f"configs/{name}", "--no-record", "--json", *wins,
+                             *[a for o in overrides for a in ("--set", o)])
+        assert code == 0, err
+        reports.append({**json.loads(rep), "failed": None})
+    assert objective(reports) == best["score"]
+
+
+def test_an_unknown_kind_and_a_bad_budget_are_usage_errors():
+    code, _, err = cli("tune", "fuzzy")
+    assert code == 2 and "expected one of dobc" in err
+    code, _, err = cli("tune", "pid", "--budget", "-1")
+    assert code == 2 and "--budget -1" in err
