@@ -550,3 +550,22 @@ def test_no_stray_files_in_the_working_folder(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     sweep_json("--grid", "controller.gamma=5,10", "--jobs", "1")
     assert os.listdir(tmp_path) == []
+
+
+def test_every_row_says_whether_its_true_plant_is_feasible():
+    """A --vary study's rows carry hil.sweep.feasibility's verdict on each point's config; the
+    JSON's percentiles are over the feasible points that completed."""
+    from hil.sweep.feasibility import feasible
+
+    sets = ["scenario.duration_s=0.6", "scenario.disturbances.0.from_s=0.3"]
+    code, out, err = cli("sweep", SIM1, *(a for s in sets for a in ("--set", s)), "--vary",
+                         "main.a=±20%", "--n", "8", "--seed", "3", "--jobs", "1", "--json")
+    assert code == 0, err
+    rep = json.loads(out)
+    verdicts = [feasible(load_config(SIM1, [*sets, f"truth.main.a={r['truth.main.a']}"]))
+                for r in rep["rows"]]
+    assert [(r["feasible"], r["infeasible_reason"] or "") for r in rep["rows"]] == verdicts
+    assert 0 < rep["infeasible"] < 8 and rep["feasible"] == 8 - rep["infeasible"]
+    kept = [r["overall.pitch.rmse_deg"] for r in rep["rows"] if r["feasible"] and not r["failed"]]
+    assert rep["over_feasible"]["points"] == len(kept)
+    assert rep["over_feasible"]["max"] == max(kept)

@@ -1,5 +1,7 @@
-"""``hil sweep``: many points of a scenario — grids, random draws, a perturbed true plant —
-each simulated, one results row per point, resumable, on local cores or a Dask cluster.
+"""``hil sweep``: many points of a scenario — grids, random draws, a perturbed true plant, a
+file of true plants — each simulated, one results row per point, resumable, on local cores or
+a Dask cluster. Each row says whether the point's true plant is feasible for the scenario
+(``hil.sweep.feasibility``); the summary's percentiles are over the feasible points.
 
 The logic is below the command: the points in ``hil.sweep.points``, the results file in
 ``hil.sweep.store``, the engines and executors in ``hil.sweep.executors``, the figures in
@@ -55,6 +57,10 @@ def add_parser(sub) -> None:
                    help="the true plant's KEY (a plant key: main.a, l_cb, ...) drawn uniformly "
                    "within ±P %% of the config's value, --n times; only the simulated plant "
                    "changes (truth.KEY), the controller keeps the model (repeatable)")
+    p.add_argument("--plants", metavar="FILE", default=None,
+                   help="a file of true plants (configs/robustness/plants_30.yaml; written by "
+                   "python -m hil.sweep.plants): each plant's truth.* overrides are a point, "
+                   "times the --grid points; the rows carry its place in the file (plant)")
     p.add_argument("--n", type=int, default=None, metavar="N",
                    help="draws of the --random and --vary keys (default 100)")
     p.add_argument("--seed", type=int, default=0, metavar="S",
@@ -195,14 +201,14 @@ def _metric_name(name: str, windows) -> str:
 def _plot_kind(args, spec) -> str | None:
     if args.plot is None:
         return None
-    if len(spec.grids) == 2 and not spec.randoms and not spec.varies:
+    if len(spec.grids) == 2 and not spec.randoms and not spec.varies and not spec.plants:
         kind = "heatmap"
-    elif not spec.grids and (spec.randoms or spec.varies):
+    elif not spec.grids and (spec.randoms or spec.varies or spec.plants):
         kind = "histogram"
     else:
         raise UsageError("--plot draws a heatmap of a sweep of exactly two --grid keys, or a "
-                         "histogram of a --random / --vary study without --grid; this sweep "
-                         "is neither")
+                         "histogram of a --random / --vary / --plants study without --grid; "
+                         "this sweep is neither")
     from hil.outputs import check_output_path
     from hil.plots import require_matplotlib
 
@@ -211,15 +217,16 @@ def _plot_kind(args, spec) -> str | None:
     return kind
 
 
-def _spec(args):
+def _spec(args, plant_set=None):
     from hil.sweep.points import SweepSpec, parse_grid, parse_random, parse_vary
 
     grids = tuple(parse_grid(g) for g in args.grid)
     randoms = tuple(parse_random(r) for r in args.random)
     varies = tuple(parse_vary(v) for v in args.vary)
-    if not (grids or randoms or varies):
-        raise UsageError("nothing to sweep: give --grid KEY=V1,V2,..., --random KEY=LO:HI or "
-                         "--vary KEY=±P%")
+    plants = plant_set.plants if plant_set is not None else ()
+    if not (grids or randoms or varies or plants):
+        raise UsageError("nothing to sweep: give --grid KEY=V1,V2,..., --random KEY=LO:HI, "
+                         "--vary KEY=±P% or --plants FILE")
     if args.n is not None and not (randoms or varies):
         raise UsageError("--n draws the --random and --vary keys; this sweep has none")
     n = 100 if args.n is None else args.n
@@ -227,7 +234,7 @@ def _spec(args):
         raise UsageError(f"--n {n}: expected at least 1")
     if args.seed < 0:
         raise UsageError(f"--seed {args.seed}: expected a whole number >= 0")
-    return SweepSpec(grids, randoms, varies, n, args.seed)
+    return SweepSpec(grids, randoms, varies, n, args.seed, plants)
 
 
 def _executor(args):
@@ -245,10 +252,13 @@ def run(args) -> int:
     """Check everything, run the points not yet in the results file, summarise."""
     from hil.build import load_config
     from hil.sweep.executors import engine, plan
+    from hil.sweep.feasibility import feasible
+    from hil.sweep.plants import load_plants
     from hil.sweep.points import load_points, make_points, rerun_command, sweep_id
     from hil.sweep.store import FORMATS, flatten, open_results
 
-    spec = _spec(args)
+    plant_set = load_plants(args.plants) if args.plants is not None else None
+    spec = _spec(args, plant_set)
     windows = windows_from_args(args)
     if len(set(windows)) != len(windows):
         raise UsageError("--window: a window is given twice")
@@ -274,8 +284,13 @@ def run(args) -> int:
         engine(args.engine)  # there, or the UsageError that says it is not
 
     base = load_config(args.config, args.overrides)
+    if plant_set is not None and plant_set.preset not in (None, base["plant.preset"]):
+        print(f"hil sweep: note: --plants {plant_set.path} perturbs the {plant_set.preset} "
+              f"preset; {base.name}'s plant is {base['plant.preset']} (the file's values are "
+              "absolute: they replace its true plant's)", file=sys.stderr)
     points = make_points(spec, base)
     cfgs = load_points(args.config, args.overrides, points)  # every point, before anything runs
+    feasibility = [feasible(c) for c in cfgs]
     sid = sweep_id(base, points, windows)
 
     executor = _executor(args)
@@ -283,7 +298,8 @@ def run(args) -> int:
     rows: list[dict] = []
     try:
         if args.output is not None:
-            store = open_results(args.output, spec.keys, windows, sid)
+            store = open_results(args.output, spec.keys, windows, sid,
+                                 plants=bool(spec.plants))
             rows = store.rows
         finished = {r["point"] for r in rows}
         todo = [p.index for p in points if p.id not in finished]
@@ -305,8 +321,12 @@ def run(args) -> int:
                     new = []
                     for i, res in zip(idxs, results):
                         p = points[i]
-                        new.append({"index": p.index, "point": p.id, **dict(p.overrides),
+                        ok, why = feasibility[i]
+                        new.append({"index": p.index, "point": p.id,
+                                    **({"plant": p.plant} if spec.plants else {}),
+                                    **dict.fromkeys(spec.keys), **dict(p.overrides),
                                     **flatten(res, windows),
+                                    "feasible": ok, "infeasible_reason": why or None,
                                     "command": rerun_command(args.config, args.overrides, p,
                                                              windows),
                                     "sweep": sid})
@@ -333,7 +353,11 @@ def run(args) -> int:
             store.close()
 
     rows = sorted(rows, key=lambda r: r["index"])
-    _summary(args, rows, metric, store, ran, wall, engines, executor.describe(), sid)
+    plant_keys = set(spec.plant_keys)
+    labels = {p.index: " ".join([*([f"plant {p.plant}"] if p.plant is not None else []),
+                                 *(f"{k}={v}" for k, v in p.overrides if k not in plant_keys)])
+              for p in points}
+    _summary(args, rows, metric, store, ran, wall, engines, executor.describe(), sid, labels)
     if plot_kind is not None:
         from hil.sweep.plot import plot_heatmap, plot_histogram
 
@@ -347,18 +371,41 @@ def run(args) -> int:
     return 0
 
 
-def _summary(args, rows, metric, store, ran, wall, engine_name, where, sid) -> None:
+def _over_feasible(rows, metric) -> dict:
+    """The metric's p50, p95 and max over the feasible points that completed, with the counts
+    of feasible points (and of those that failed) and of infeasible ones."""
+    from hil.sweep.store import is_number
+
+    feas = [r for r in rows if r["feasible"]]
+    done = [r[metric] for r in feas if not r["failed"] and is_number(r[metric])]
+    out = {"metric": metric, "feasible": len(feas), "infeasible": len(rows) - len(feas),
+           "feasible_failed": sum(1 for r in feas if r["failed"]), "points": len(done),
+           "p50": None, "p95": None, "max": None}
+    if done:
+        import numpy as np
+
+        out["p50"], out["p95"], out["max"] = (float(v) for v in
+                                              np.percentile(done, [50, 95, 100]))
+    return out
+
+
+def _summary(args, rows, metric, store, ran, wall, engine_name, where, sid, labels) -> None:
+    """Print the summary (or ``--json``); ``labels`` names each point by its index (a plant of
+    a --plants file by its place in the file, not its fourteen values)."""
     from hil.sweep.store import is_number
 
     ok = [r for r in rows if not r["failed"] and is_number(r[metric])]
     best = sorted(ok, key=lambda r: r[metric])[:args.top]
     failed = [r for r in rows if r["failed"]]
     rate = ran / wall * 60.0 if wall > 0 and ran else None
+    over = _over_feasible(rows, metric)
     if args.json:
         json.dump(_finite({"sweep": sid, "results": str(store.path) if store is not None else None,
                    "engine": engine_name, "executor": where, "points": len(rows), "ran": ran,
                    "resumed": len(rows) - ran, "failed": len(failed), "wall_s": wall,
-                   "points_per_min": rate, "metric": metric, "best": best, "rows": rows}),
+                   "points_per_min": rate, "metric": metric, "feasible": over["feasible"],
+                   "infeasible": over["infeasible"], "over_feasible": over, "best": best,
+                   "rows": rows}),
                   sys.stdout, allow_nan=False, default=str)
         sys.stdout.write("\n")
         return
@@ -372,11 +419,23 @@ def _summary(args, rows, metric, store, ran, wall, engine_name, where, sid) -> N
         q = [float(v) for v in np.percentile([r[metric] for r in ok], [0, 50, 95, 100])]
         print(f"{metric} over the {len(ok)} completed points: min {q[0]:.4g}, median "
               f"{q[1]:.4g}, p95 {q[2]:.4g}, max {q[3]:.4g}")
+    if over["points"]:
+        print(f"{metric} over the {over['points']} feasible completed points: p50 "
+              f"{over['p50']:.4g}, p95 {over['p95']:.4g}, max {over['max']:.4g}"
+              + (f" ({over['feasible_failed']} feasible points failed: not in these)"
+                 if over["feasible_failed"] else ""))
+    if over["infeasible"]:
+        r = next(r for r in rows if not r["feasible"])
+        print(f"infeasible: {over['infeasible']} of {len(rows)} points (no controller can hold "
+              f"them; left out of the percentiles), the first: {labels[r['index']]}: "
+              f"{r['infeasible_reason']}")
+    if ok:
         print(f"best {len(best)} by {metric} (lower is better):")
         for rank, r in enumerate(best, 1):
-            print(f"  {rank:>2}. {r[metric]:.6g}  {r['point']}")
+            print(f"  {rank:>2}. {r[metric]:.6g}  {labels[r['index']]}")
             print(f"      {r['command']}")
     if failed:
         r = failed[0]
-        print(f"failed: {len(failed)} points, the first: {r['point']}: {r['failed']}")
+        print(f"failed: {len(failed)} points, the first: {labels[r['index']]}: "
+              f"{r['failed']}")
         print(f"      {r['command']}")

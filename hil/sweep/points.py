@@ -7,7 +7,9 @@ is those pairs joined. The points of a definition are the Cartesian product of t
 (``--grid KEY=V1,V2,...``, in the order given) with ``n`` draws (``--random KEY=LO:HI``
 uniform in ``[LO, HI]``, whole numbers for an integer key; ``--vary KEY=±P%``: the true
 plant's ``KEY`` uniform within ``±P %`` of the config's value, through ``truth.KEY``), drawn
-once from ``seed``: every grid point meets the same draws.
+once from ``seed``: every grid point meets the same draws. With ``--plants FILE``
+(``hil.sweep.plants``) each plant of the file comes first: plant × grid × draws, the plant's
+``truth.*`` overrides before the grid's.
 """
 
 from __future__ import annotations
@@ -52,6 +54,8 @@ class Point:
 
     index: int
     overrides: tuple[tuple[str, str], ...]
+    plant: int | None = None
+    """The plant of a ``--plants`` file (its place in the file, from 0), or ``None``."""
 
     @property
     def id(self) -> str:
@@ -81,6 +85,9 @@ class SweepSpec:
         Draws of the random and perturbed keys (1 when there are none).
     seed : int
         Seed of the draws.
+    plants : tuple of tuple of (str, str)
+        The plants of a ``--plants`` file (``hil.sweep.plants.PlantSet.plants``): each its
+        ``truth.*`` overrides; empty without one.
     """
 
     grids: tuple[tuple[str, tuple[str, ...]], ...] = ()
@@ -88,11 +95,20 @@ class SweepSpec:
     varies: tuple[tuple[str, float], ...] = ()
     n: int = 1
     seed: int = 0
+    plants: tuple[tuple[tuple[str, str], ...], ...] = ()
+
+    @property
+    def plant_keys(self) -> list[str]:
+        """Every key a plant of ``plants`` sets, in the order first met."""
+        out: list[str] = []
+        for plant in self.plants:
+            out += [k for k, _ in plant if k not in out]
+        return out
 
     @property
     def keys(self) -> list[str]:
         """Every key a point sets, in the order of its overrides."""
-        return ([k for k, _ in self.grids] + [k for k, _, _ in self.randoms]
+        return (self.plant_keys + [k for k, _ in self.grids] + [k for k, _, _ in self.randoms]
                 + [f"truth.{k}" for k, _ in self.varies])
 
 
@@ -230,13 +246,14 @@ def make_points(spec: SweepSpec, base: Config) -> list[Point]:
     keys = spec.keys
     dup = sorted({k for k in keys if keys.count(k) > 1})
     if dup:
-        raise UsageError(f"{dup[0]}: swept twice (by two of --grid, --random, --vary)")
+        raise UsageError(f"{dup[0]}: swept twice (by two of --plants, --grid, --random, "
+                         "--vary)")
     for key, _ in spec.varies:
         for other in keys:
             if other in (f"plant.{key}", "plant.preset", "truth.preset"):
                 raise UsageError(f"--vary {key} perturbs the config's value, and {other} "
                                  "changes it per point: sweep one or the other")
-    size = math.prod(len(v) for _, v in spec.grids) * spec.n
+    size = math.prod(len(v) for _, v in spec.grids) * spec.n * max(1, len(spec.plants))
     if size > MAX_POINTS:
         raise UsageError(f"the sweep defines {size} points; at most {MAX_POINTS} are taken")
 
@@ -264,10 +281,12 @@ def make_points(spec: SweepSpec, base: Config) -> list[Point]:
         for key, frac in spec.varies:
             one.append((f"truth.{key}", repr(bases[key] * (1.0 + rng.uniform(-frac, frac)))))
         draws.append(tuple(one))
-    grid_points = product(*[[(k, v) for v in values] for k, values in spec.grids])
+    grid_points = list(product(*[[(k, v) for v in values] for k, values in spec.grids]))
+    plants: list[tuple[int | None, tuple[tuple[str, str], ...]]] = (
+        list(enumerate(spec.plants)) if spec.plants else [(None, ())])
     points = []
-    for i, (g, d) in enumerate(product(grid_points, draws)):
-        points.append(Point(i, tuple(g) + d))
+    for i, ((pi, plant), g, d) in enumerate(product(plants, grid_points, draws)):
+        points.append(Point(i, plant + tuple(g) + d, pi))
     return points
 
 

@@ -1,9 +1,12 @@
 """A sweep's results file: one row per point, written as points finish, read back to resume.
 
 The columns: ``index`` (the point's place in the definition), ``point`` (its overrides: its
-identity), one column per swept key (the value text), ``failed`` (the reason, empty when the
-run completed), ``ticks`` (reached), the report's metrics (:func:`metric_columns`), ``command``
-(the ``hil simulate`` that re-runs the point) and ``sweep`` (the definition's id).
+identity), ``plant`` (with ``--plants``: the plant's place in its file), one column per swept
+key (the value text), ``failed`` (the reason, empty when the run completed), ``feasible`` and
+``infeasible_reason`` (``hil.sweep.feasibility``: whether the scenario's statics leave the
+point's true plant trackable, and why not), ``ticks`` (reached), the report's metrics
+(:func:`metric_columns`), ``command`` (the ``hil simulate`` that re-runs the point) and
+``sweep`` (the definition's id).
 
 A CSV file (``-o NAME.csv``) gets whole rows appended, flushed and synced after each chunk of
 points, so an interrupted sweep leaves a file any CSV reader reads; a Parquet file
@@ -36,7 +39,8 @@ STATS = ("rmse_deg", "max_abs_err_deg", "iae_deg_s")
 _EFFORT = ("saturation_fraction.tail", "saturation_fraction.main", "control_effort.tail_rms_v",
            "control_effort.main_rms_v", "control_effort.tail_total_variation_v",
            "control_effort.main_total_variation_v")
-_INTS = ("index", "ticks")
+_INTS = ("index", "ticks", "plant")
+_BOOLS = ("feasible",)
 FORMATS = {".csv": "csv", ".parquet": "parquet", ".pq": "parquet"}
 """Results formats by the ``-o`` suffix."""
 
@@ -59,10 +63,11 @@ def metric_columns(windows: Sequence[tuple[float, float]]) -> list[str]:
     return cols + list(_EFFORT)
 
 
-def columns(keys: Sequence[str], windows: Sequence[tuple[float, float]]) -> list[str]:
-    """Every column of a results file, in order."""
-    return ["index", "point", *keys, "failed", "ticks", *metric_columns(windows), "command",
-            "sweep"]
+def columns(keys: Sequence[str], windows: Sequence[tuple[float, float]],
+            plants: bool = False) -> list[str]:
+    """Every column of a results file, in order (``plant`` with a ``--plants`` file)."""
+    return ["index", "point", *(["plant"] if plants else []), *keys, "failed", "feasible",
+            "infeasible_reason", "ticks", *metric_columns(windows), "command", "sweep"]
 
 
 def flatten(report: dict, windows: Sequence[tuple[float, float]]) -> dict[str, Any]:
@@ -121,6 +126,8 @@ class ResultsFile:
 def _cell(v: Any) -> str:
     if v is None:
         return ""
+    if isinstance(v, bool):
+        return "true" if v else "false"
     if isinstance(v, float):
         return repr(v)
     return str(v)
@@ -184,9 +191,11 @@ class _Csv(ResultsFile):
         for k, v in raw.items():
             if k in _INTS:
                 out[k] = int(v)
+            elif k in _BOOLS:
+                out[k] = v == "true"
             elif k in self.numeric:
                 out[k] = float(v) if v != "" else None
-            elif k == "failed":
+            elif k in ("failed", "infeasible_reason"):
                 out[k] = v or None
             else:
                 out[k] = v
@@ -225,8 +234,8 @@ class _Parquet(ResultsFile):
         self._pa, self._pq = pa, pq
         fields = []
         for c in self.columns:
-            kind = pa.int64() if c in _INTS else pa.float64() if c in self.numeric \
-                else pa.string()
+            kind = (pa.int64() if c in _INTS else pa.bool_() if c in _BOOLS
+                    else pa.float64() if c in self.numeric else pa.string())
             fields.append(pa.field(c, kind))
         meta = json.dumps({"sweep": self.sweep, "columns": self.columns}).encode()
         self._schema = pa.schema(fields, metadata={_PARQUET_KEY: meta})
@@ -285,7 +294,8 @@ class _Parquet(ResultsFile):
 
 
 def open_results(path: str | os.PathLike[str], keys: Sequence[str],
-                 windows: Sequence[tuple[float, float]], sweep: str) -> ResultsFile:
+                 windows: Sequence[tuple[float, float]], sweep: str,
+                 plants: bool = False) -> ResultsFile:
     """Create ``path`` for a new sweep, or open it to resume the same sweep.
 
     Parameters
@@ -298,6 +308,8 @@ def open_results(path: str | os.PathLike[str], keys: Sequence[str],
         The report windows (s).
     sweep : str
         The definition's id (:func:`hil.sweep.points.sweep_id`).
+    plants : bool
+        A sweep of a ``--plants`` file: the ``plant`` column.
 
     Raises
     ------
@@ -309,7 +321,7 @@ def open_results(path: str | os.PathLike[str], keys: Sequence[str],
     fmt = FORMATS.get(path.suffix.lower())
     if fmt is None:
         raise UsageError(f"-o {path}: a results file is NAME.csv or NAME.parquet")
-    cols = columns(keys, windows)
+    cols = columns(keys, windows, plants)
     numeric = set(metric_columns(windows))
     store = (_Csv if fmt == "csv" else _Parquet)(path, cols, sweep, numeric)
     store.open()
