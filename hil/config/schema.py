@@ -217,15 +217,16 @@ SCHEMA: dict = {
         "mu": Number(20.0, "observer gain mu_1 of eq. 78 (1/s)"),
         "gamma": Number(10.0, "command-filter cut-off (rad/s), eq. 79"),
         "pid": {
-            "kp": Vector([2.0, 8.0], "kind pid: proportional gain (V/rad), yaw and pitch",
+            "kp": Vector([1.08, 0.0], "kind pid: proportional gain (V/rad), yaw and pitch; "
+                         "the defaults place the poles of each axis's linearised loop "
+                         "(hil.baselines.pid.pole_placement_gains)", positive=False, lo=0.0),
+            "ki": Vector([0.249, 0.233], "kind pid: integral gain (V/(rad s)), yaw and pitch",
                          positive=False, lo=0.0),
-            "ki": Vector([0.5, 4.0], "kind pid: integral gain (V/(rad s)), yaw and pitch",
-                         positive=False, lo=0.0),
-            "kd": Vector([2.0, 4.0], "kind pid: derivative gain (V s/rad) on the measured "
+            "kd": Vector([1.57, 2.70], "kind pid: derivative gain (V s/rad) on the measured "
                          "rate, yaw and pitch", positive=False, lo=0.0),
             "derivative_filter_s": Vector([0.02, 0.02], "kind pid: time constant of the "
                                           "derivative's first-order filter (s)", positive=True),
-            "tracking_s": Vector([1.0, 1.0], "kind pid: anti-windup back-calculation time "
+            "tracking_s": Vector([1.44, 5.06], "kind pid: anti-windup back-calculation time "
                                  "constant (s)", positive=True),
             "feedforward": Bool(True, "kind pid: add the main-rotor voltage that holds the "
                                 "reference pitch against gravity (the model's thrust map "
