@@ -233,15 +233,17 @@ SCHEMA: dict = {
                                 "inverted)"),
         },
         "lqr": {
-            "q_angle": Vector([10.0, 10.0], "kind lqr: weight of the yaw and pitch errors "
-                              "(1/rad^2)", positive=True),
-            "q_rate": Vector([1.0, 1.0], "kind lqr: weight of the yaw and pitch rates "
+            "q_angle": Vector([131.0, 131.0], "kind lqr: weight of the yaw and pitch errors "
+                              "(1/rad^2); the defaults are Bryson's rule "
+                              "(hil.baselines.lqr.bryson_weights)", positive=True),
+            "q_rate": Vector([0.0, 0.0], "kind lqr: weight of the yaw and pitch rates "
                              "(s^2/rad^2)", positive=False, lo=0.0),
             "q_rotor": Vector([0.0, 0.0], "kind lqr: weight of the tail and main rotors' lagged "
                               "voltages (1/V^2)", positive=False, lo=0.0),
-            "q_integral": Vector([5.0, 5.0], "kind lqr: weight of the integrals of the yaw and "
-                                 "pitch errors (1/(rad^2 s^2))", positive=False, lo=0.0),
-            "r": Vector([1.0, 1.0], "kind lqr: weight of the tail and main inputs (1/V^2)",
+            "q_integral": Vector([4.0, 4.0], "kind lqr: weight of the integrals of the yaw and "
+                                 "pitch errors (1/(rad^2 s^2)); 0 has no stabilising design",
+                                 positive=False, lo=0.0),
+            "r": Vector([0.16, 3.97], "kind lqr: weight of the tail and main inputs (1/V^2)",
                         positive=True),
             "hover_pitch_deg": Number(0.0, "kind lqr: the pitch (deg) of the hover the model is "
                                       "linearised at"),
