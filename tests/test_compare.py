@@ -98,3 +98,52 @@ def test_plot_overlays_every_run_of_a_scenario(tmp_path):
             assert im.size[0] > 1000 and im.size[1] > 800
             # Drawn, not blank: many colours (two runs, reference, axes).
             assert len(im.convert("RGB").getcolors(1 << 20)) > 50
+
+
+PLANTS = """\
+preset: feedback-33-220
+plants:
+  - {truth.tail.a: 0.40}
+  - {truth.main.a: 0.40, truth.main.b_pos: 0.05}
+  - {truth.tail.a: 0.10, truth.tail.b_pos: 0.13, truth.tail.b_neg: 0.13}
+"""
+
+
+def test_plants_give_each_kind_its_distribution_over_the_feasible_plants(tmp_path):
+    """Three true plants: the preset, one whose main rotor cannot hold the beam level (about
+    half the thrust: infeasible, left out of the percentiles), the mismatched tail."""
+    import numpy as np
+
+    plants = tmp_path / "plants.yaml"
+    plants.write_text(PLANTS)
+    got = compare_json(SIM1, "--kinds", "dobc,backstepping", "--plants", str(plants), *SHORT)
+    assert [r["kind"] for r in got["runs"]] == ["dobc", "backstepping"]
+    for r in got["runs"]:
+        assert r["plants"] == 3 and r["feasible"] == 2
+        feasible = [p["feasible"] for p in r["per_plant"]]
+        assert feasible == [True, False, True]
+        assert "main" in r["per_plant"][1]["infeasible_reason"]
+        # Each plant's row is hil simulate of the plant's --set flags.
+        code, out, err = cli("simulate", SIM1, "--no-record", "--json", *SHORT, "--set",
+                             f"controller.kind={r['kind']}", "--set", "truth.tail.a=0.10",
+                             "--set", "truth.tail.b_pos=0.13", "--set", "truth.tail.b_neg=0.13")
+        assert code == 0, err
+        assert r["per_plant"][2]["windows"] == json.loads(out)["windows"]
+        vals = [p["windows"][0]["pitch"]["rmse_deg"] for p in r["per_plant"] if p["feasible"]]
+        dist = r["windows"][0]["pitch.rmse_deg"]
+        assert dist["p50"] == float(np.percentile(vals, 50)) and dist["max"] == max(vals)
+    code, out, err = cli("compare", SIM1, "--kinds", "dobc", "--plants", str(plants), *SHORT,
+                         "--jobs", "1")
+    assert code == 0, err
+    assert "2/3" in out and "p95" in out
+
+
+def test_plants_need_a_window_and_a_good_file(tmp_path):
+    plants = tmp_path / "plants.yaml"
+    plants.write_text(PLANTS)
+    code, _, err = cli("compare", SIM1, "--plants", str(plants))
+    assert code == 2 and "--window" in err
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("plants:\n  - {truth.tail.q: 1}\n")
+    code, _, err = cli("compare", SIM1, "--plants", str(bad), "--window", "1:2")
+    assert code == 2 and "plants[0]" in err and "truth.tail.q" in err

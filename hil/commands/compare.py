@@ -49,6 +49,10 @@ def add_parser(sub) -> None:
     p.add_argument("--force", action="store_true", help="with --plot: replace FILE if it exists")
     p.add_argument("--jobs", type=int, default=None, metavar="N",
                    help="worker processes (default: the CPUs this process may use)")
+    p.add_argument("--plants", metavar="FILE", default=None,
+                   help="robustness: run every kind on each true plant of FILE "
+                   "(configs/robustness/plants_30.yaml) and give the distribution per kind "
+                   "over the plants the scenario is feasible for (hil.sweep.feasibility)")
     p.set_defaults(func=run)
 
 
@@ -208,6 +212,37 @@ def plot_overlay(runs: list[dict], path: Path, title: str) -> None:
     plt.close(fig)
 
 
+def _run_robustness(args, runs, windows) -> int:
+    from hil.commands.common import print_report
+    from hil.outputs import check_output_path, claim_output
+    from hil.sweep.executors import LocalPool
+    from hil.sweep.plants import load_plants
+
+    if not windows:
+        raise UsageError("--plants: give the windows to compare over (--window A:B)")
+    load_plants(args.plants)  # a bad file is exit 2 before anything runs
+    if args.plot:
+        from hil.plots import require_matplotlib
+
+        require_matplotlib()
+        check_output_path(Path(args.plot), "--plot", args.force)
+    pool = LocalPool(_workers(args.jobs, 1 << 30))
+    try:
+        res = robustness(runs, windows, args.plants, pool)
+    finally:
+        pool.close()
+    if args.plot:
+        claim = claim_output(args.plot, "--plot", args.force)
+        plot_robustness(res, claim.path)
+        print(f"hil compare: wrote {claim.path}", file=sys.stderr)
+    if args.json:
+        print_report({"plants_file": args.plants, "runs": res,
+                      "windows": [list(w) for w in windows]}, True)
+    else:
+        print(format_robustness(res, args.plants))
+    return 0
+
+
 def _workers(jobs: int | None, n: int) -> int:
     from hil.sweep.executors import available_cpus
 
@@ -216,12 +251,131 @@ def _workers(jobs: int | None, n: int) -> int:
     return max(1, min(n, jobs or available_cpus()))
 
 
+PERCENTILES = (50, 95)
+
+
+def _distribution(values: list[float]) -> dict:
+    """p50, p95 and max of ``values`` (a failed run counts as infinity: it is in the tail)."""
+    import numpy as np
+
+    if not values:
+        return {"p50": None, "p95": None, "max": None}
+    a = np.asarray(values, dtype=float)
+    out = {f"p{q}": float(np.percentile(a, q)) for q in PERCENTILES}
+    out["max"] = float(a.max())
+    return out
+
+
+def robustness(runs, windows, plants_path: str, executor) -> list[dict]:
+    """Each run of ``runs`` (config, overrides, kind) over every plant of ``plants_path``:
+    per run the plants' results and, over the feasible plants, the distribution of each
+    window's max |e| and RMSE per axis (:func:`_distribution`)."""
+    from hil.build import load_config
+    from hil.sweep.executors import plan
+    from hil.sweep.feasibility import feasible
+    from hil.sweep.plants import load_plants
+
+    plant_set = load_plants(plants_path)
+    out = []
+    for config, overrides, kind in runs:
+        cfgs = [load_config(config, [*overrides, *(f"{k}={v}" for k, v in plant)])
+                for plant in plant_set.plants]
+        reports: list[dict | None] = [None] * len(cfgs)
+        for idxs, reps in executor.run(cfgs, plan(cfgs, range(len(cfgs)), executor.workers),
+                                       windows):
+            for i, rep in zip(idxs, reps):
+                reports[i] = rep
+        rows = []
+        for i, (cfg, rep) in enumerate(zip(cfgs, reports)):
+            ok, why = feasible(cfg)
+            rows.append({"plant": i, "feasible": ok, "infeasible_reason": why or None,
+                         "failed": rep.get("failed") or None,
+                         "windows": rep["windows"], "saturation_fraction":
+                         rep["saturation_fraction"]})
+        dist = []
+        usable = [r for r in rows if r["feasible"]]
+        for w in range(len(windows)):
+            axes = {}
+            for axis in ("yaw", "pitch"):
+                for metric in ("max_abs_err_deg", "rmse_deg"):
+                    vals = [math.inf if r["failed"] else
+                            (r["windows"][w][axis][metric] if r["windows"][w][axis][metric]
+                             is not None else math.inf) for r in usable]
+                    axes[f"{axis}.{metric}"] = _distribution(vals)
+            dist.append({"from_s": windows[w][0], "to_s": windows[w][1], **axes})
+        name = load_config(config, overrides).name
+        out.append({"scenario": name, "kind": kind, "config": config or "(embedded paper_sim1)",
+                    "overrides": overrides, "plants": len(rows), "feasible": len(usable),
+                    "failed": sum(1 for r in usable if r["failed"]),
+                    "windows": dist, "per_plant": rows})
+    return out
+
+
+def format_robustness(res: list[dict], plants_path: str) -> str:
+    """The distribution table of :func:`robustness`, one line per run and window."""
+    lines = [f"robustness over the true plants of {plants_path} (percentiles over the plants "
+             "each scenario is feasible for; a failed run counts as infinity)"]
+    head = (f"{'scenario':<12} {'kind':<22} {'feasible':>8} {'failed':>6} {'window':<7} "
+            f"{'yaw max p50':>11} {'p95':>7} {'pitch max p50':>13} {'p95':>7} "
+            f"{'yaw rmse p50':>12} {'p95':>7} {'pitch rmse p50':>14} {'p95':>7}")
+    lines += [head, "-" * len(head)]
+    for r in res:
+        for i, w in enumerate(r["windows"]):
+            first = i == 0
+            cells = []
+            for key, width in (("yaw.max_abs_err_deg", 11), ("pitch.max_abs_err_deg", 13),
+                               ("yaw.rmse_deg", 12), ("pitch.rmse_deg", 14)):
+                cells.append(f"{_cell(w[key]['p50']):>{width}} {_cell(w[key]['p95']):>7}")
+            count = f"{r['feasible']}/{r['plants']}" if first else ""
+            span = f"{w['from_s']:g}:{w['to_s']:g}"
+            lines.append(f"{r['scenario'] if first else '':<12} {r['kind'] if first else '':<22} "
+                         f"{count:>8} {str(r['failed']) if first else '':>6} {span:<7} "
+                         + " ".join(cells))
+    lines.append("(deg; max: the largest |e| in the window; rmse: its RMS)")
+    return "\n".join(lines)
+
+
+def plot_robustness(res: list[dict], path: Path) -> None:
+    """Box plots per scenario and window: each kind's max |e| over the feasible plants."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    panels = [(r["scenario"], w) for r in res for w in range(len(r["windows"]))]
+    panels = list(dict.fromkeys(panels))
+    fig, ax = plt.subplots(len(panels), 2, figsize=(12, 3.2 * len(panels)), squeeze=False)
+    for row, (scen, w) in enumerate(panels):
+        mine = [r for r in res if r["scenario"] == scen]
+        for j, axis in enumerate(("yaw", "pitch")):
+            data = []
+            for r in mine:
+                vals = [p["windows"][w][axis]["max_abs_err_deg"] for p in r["per_plant"]
+                        if p["feasible"] and not p["failed"]]
+                data.append(np.asarray([v for v in vals if v is not None], dtype=float))
+            a = ax[row, j]
+            a.boxplot(data, whis=(5, 95), showfliers=True)
+            a.set_xticks(range(1, len(mine) + 1), [r["kind"] for r in mine], fontsize=8)
+            wd = mine[0]["windows"][w]
+            a.set(title=f"{scen}: {axis} max|e| over [{wd['from_s']:g}, {wd['to_s']:g}) s",
+                  ylabel="deg")
+            a.set_yscale("log")
+            a.grid(True, alpha=0.3, which="both")
+    fig.suptitle("Robustness: whiskers at the 5th and 95th percentiles, feasible plants")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def run(args: argparse.Namespace) -> int:
     from hil.commands.common import print_report, windows_from_args
     from hil.outputs import check_output_path, claim_output
 
     windows = windows_from_args(args)
     runs = _plan(args)
+    if args.plants is not None:
+        return _run_robustness(args, runs, windows)
     plots: dict[str, Path] = {}
     if args.plot:  # refused before anything runs: matplotlib missing, a file in the way
         from hil.build import load_config
