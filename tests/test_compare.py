@@ -147,3 +147,21 @@ def test_plants_need_a_window_and_a_good_file(tmp_path):
     bad.write_text("plants:\n  - {truth.tail.q: 1}\n")
     code, _, err = cli("compare", SIM1, "--plants", str(bad), "--window", "1:2")
     assert code == 2 and "plants[0]" in err and "truth.tail.q" in err
+
+
+def test_tuned_gains_are_a_layer_of_set_flags_applied_before_the_commands_own(tmp_path):
+    from hil.commands.compare import tuned_overrides
+
+    (tmp_path / "pid.yaml").write_text("# hil tune pid ...\ncontroller:\n  kind: pid\n  pid:\n"
+                                       "    kp: [1.5, 9.25]\n    feedforward: true\n")
+    assert tuned_overrides("pid", tmp_path) == ["controller.pid.kp=[1.5, 9.25]",
+                                                "controller.pid.feedforward=True"]
+    assert tuned_overrides("lqr", tmp_path) == []
+    # Every checked-in layer is one the loader takes for its kind.
+    from hil.build import load_config
+    from hil.config import configs_dir
+
+    for layer in sorted((configs_dir() / "tuned").glob("*.yaml")):
+        sets = tuned_overrides(layer.stem)
+        cfg = load_config(None, [*sets, f"controller.kind={layer.stem}"])
+        assert sets and cfg["controller.kind"] == layer.stem

@@ -40,8 +40,13 @@ def add_parser(sub) -> None:
     p.add_argument("--kinds", default=None, metavar="K1,K2,...",
                    help="controller kinds to compare (default: each config's own); one of "
                    "dobc, integral-backstepping, backstepping, pid, lqr")
+    p.add_argument("--gains", choices=("tuned", "defaults"), default="tuned",
+                   help="tuned (default): each kind with its tuned gains of "
+                   "configs/tuned/KIND.yaml "
+                   "(hil tune), where there is one; defaults: the config's own gains")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a config key in every run (repeatable)")
+                   help="override a config key in every run, after the tuned gains "
+                   "(repeatable)")
     add_report_args(p)
     p.add_argument("--plot", metavar="FILE", default=None,
                    help="write the runs of each scenario overlaid as a PNG (the plot extra); "
@@ -84,10 +89,36 @@ def _plan(args) -> list[tuple[str | None, list[str], str]]:
     for config in configs:
         base = load_config(config, args.overrides)
         for kind in kinds or [base["controller.kind"]]:
-            overrides = [*args.overrides, f"controller.kind={kind}"]
+            tuned = tuned_overrides(kind) if args.gains == "tuned" else []
+            overrides = [*tuned, *args.overrides, f"controller.kind={kind}"]
             load_config(config, overrides)  # the kind's own checks (the LQR's design)
             runs.append((config, overrides, kind))
     return runs
+
+
+def tuned_overrides(kind: str, folder: Path | None = None) -> list[str]:
+    """The ``--set`` strings of ``configs/tuned/KIND.yaml`` (a config layer ``hil tune -o``
+    writes: its ``controller`` keys other than ``kind``), or ``[]`` when there is none."""
+    import yaml
+
+    from hil.config import configs_dir
+
+    path = (folder or configs_dir() / "tuned") / f"{kind}.yaml"
+    if not path.is_file():
+        return []
+    layer = yaml.safe_load(path.read_text()) or {}
+    out = []
+
+    def walk(node: dict, prefix: str) -> None:
+        for k, v in node.items():
+            if isinstance(v, dict):
+                walk(v, f"{prefix}{k}.")
+            elif f"{prefix}{k}" != "controller.kind":
+                text = "[" + ", ".join(map(repr, v)) + "]" if isinstance(v, list) else repr(v)
+                out.append(f"{prefix}{k}={text}")
+
+    walk(layer, "")
+    return out
 
 
 def run_one(config: str | None, overrides: list[str], windows: list[tuple[float, float]],
