@@ -34,6 +34,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from hil import build
+from hil.batch.baselines import baseline_arrays
 from hil.batch.control import ControllerArrays, DobcConstants, EstimatorArrays
 from hil.batch.metrics import ExactMetrics, FastMetrics
 from hil.batch.model import NominalArrays, PerPoint, PlantArrays, pair, per_point
@@ -91,9 +92,10 @@ def batch_key(cfg: Config) -> tuple:
     )
 
 
-BATCH_KINDS = ("dobc", "integral-backstepping", "backstepping")
-"""The ``controller.kind`` values the batch simulator runs; a sweep runs the others one point
-at a time (``hil.sweep.executors.plan``)."""
+BATCH_KINDS = ("dobc", "integral-backstepping", "backstepping", "pid", "lqr")
+"""The ``controller.kind`` values the batch simulator runs (the baselines through
+``hil.batch.baselines``); a sweep runs the others one point at a time
+(``hil.sweep.executors.plan``)."""
 
 
 def supports(cfg: Config) -> bool:
@@ -257,7 +259,10 @@ class _Batch:
                       if self.sensors.noisy else None)
         self.host = HostRigArrays([build.rig_map(c) for c in cfgs])
         self.quant = Quantiser([c["plant.input_limit_v"] for c in cfgs])
-        self.ctl = ControllerArrays(_controllers(cfgs, nominal), NominalArrays(nominal))
+        if cfg0["controller.kind"] in ("pid", "lqr"):  # each point's own scalar controller
+            self.ctl = baseline_arrays([build.controller(c) for c in cfgs])
+        else:
+            self.ctl = ControllerArrays(_controllers(cfgs, nominal), NominalArrays(nominal))
         self.est = self.monitor = None
         if not self.ideal:
             model = (PlantArrays(nominal) if cfg0["estimator.model"] == "full"
