@@ -308,9 +308,9 @@ class LqrController:
     - ``u_requested`` their sum, the unsaturated input (V);
     - ``zbar``, ``eps``, ``v[2]``, ``vf``, ``dhat`` 0.
 
-    A tick (``step``) costs 2.0 µs on the machine this was written on (``timeit`` of
+    A tick (``step``) costs 1.7 µs on the machine this was written on (``timeit`` of
     ``step`` with a pitch reference that changes every tick, so the hold is computed each
-    time; 1.4 µs for the PID the same way).
+    time; 1.5 µs for the PID the same way); the design at construction 1.7 ms.
 
     Parameters
     ----------

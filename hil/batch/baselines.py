@@ -16,6 +16,11 @@ vectorised for split-quadratic main rotors (the closed-form inverse, its branche
 ``numpy.where``) and evaluated per point by the scalar function for polynomial ones
 (bisection); either way only when some point's reference pitch changed, as the scalar
 controller recomputes it only then.
+
+Measured (``nice -n 10``, a 2-core machine shared with other work): 200 points of paper_sim1
+at ``scenario.duration_s=10`` with gains drawn within ±20 % of the defaults took 3.0 s in
+one batch and 34.1 s one ``hil.simulate`` after another for pid (11x), 3.4 s and 37.8 s for
+lqr (11x; its 200 designs, 1.7 ms each, included).
 """
 
 from __future__ import annotations
