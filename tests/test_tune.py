@@ -77,3 +77,27 @@ def test_an_unknown_kind_and_a_bad_budget_are_usage_errors():
     assert code == 2 and "expected one of dobc" in err
     code, _, err = cli("tune", "pid", "--budget", "-1")
     assert code == 2 and "--budget -1" in err
+
+
+@pytest.mark.parametrize("kind", ["pid", "lqr", "integral-backstepping"])
+def test_the_local_half_draws_around_its_centre_inside_the_space(kind):
+    from hil.sweep.tune import LOCAL_SIGMA, _parse, refine
+
+    # The centre in the middle of each range (log scale): few draws are clipped, and those
+    # few are left out of the mean and spread below.
+    centre = tuple(f"controller.{key}=" + ("[" + ", ".join([f"{math.sqrt(lo * hi):.4g}"] * 2)
+                                           + "]" if axes == 2 else f"{math.sqrt(lo * hi):.4g}")
+                   for key, (lo, hi, axes) in SPACES[kind].items())
+    near = refine(kind, centre, 200, seed=9)
+    assert near == refine(kind, centre, 200, seed=9)
+    c = _parse(centre)
+    for key, (lo, hi, _) in SPACES[kind].items():
+        ratios = [math.log(_parse(p)[key][0] / c[key][0]) for p in near
+                  if lo < _parse(p)[key][0] < hi]
+        assert all(lo <= _parse(p)[key][j] <= hi for p in near for j in range(len(c[key])))
+        # centred on the centre with the stated spread (up to the clipped draws)
+        assert abs(sum(ratios) / len(ratios)) < 0.15, key
+        assert 0.5 * LOCAL_SIGMA < (sum(r * r for r in ratios) / len(ratios)) ** 0.5 \
+            < 1.5 * LOCAL_SIGMA, key
+    for sets in near[:5]:
+        load_config(None, [f"controller.kind={kind}", *sets])

@@ -3,9 +3,11 @@
 A baseline tuned badly proves nothing, and one tuned harder than the paper's law proves
 little more. So every kind gets the same treatment (``hil tune KIND``):
 
-- **Points**: the kind's current gains (the schema's defaults, point 0) and ``budget`` random
-  points drawn from its search space :data:`SPACES` (each gain log-uniform over its range, each
-  axis of a per-axis gain drawn on its own), seeded.
+- **Points**: the kind's current gains (the schema's defaults, point 0) and ``budget`` more,
+  seeded, in two halves: a global search (each gain of the kind's space :data:`SPACES`
+  log-uniform over its range, each axis of a per-axis gain on its own), then a local one
+  around the best point so far (each gain times ``exp(N(0, 0.35))``, kept inside the range).
+  A random search alone finds a narrow stable region (the PID's) only by luck.
 - **Runs**: every point on paper_sim1 and paper_sim2 as they are (the nominal plant, 60 s,
   the scenario's noise), through the sweep's engines: each row is a ``hil simulate`` of its
   flags.
@@ -26,7 +28,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-__all__ = ["SPACES", "TARGETS", "Candidate", "objective", "draw", "tune", "render"]
+__all__ = ["SPACES", "TARGETS", "Candidate", "objective", "draw", "refine", "tune", "render"]
 
 SPACES: dict[str, dict[str, tuple[float, float, int]]] = {
     # key (under controller.) -> (low, high, axes): 2 draws a yaw and a pitch value.
@@ -36,14 +38,16 @@ SPACES: dict[str, dict[str, tuple[float, float, int]]] = {
                               "Lambda2": (0.1, 5.0, 2), "gamma": (5.0, 50.0, 1)},
     "backstepping": {"A1": (0.5, 5.0, 2), "A2": (1.0, 15.0, 2), "A3": (3.0, 40.0, 2),
                      "gamma": (5.0, 50.0, 1)},
-    "pid": {"pid.kp": (0.3, 30.0, 2), "pid.ki": (0.05, 20.0, 2), "pid.kd": (0.3, 30.0, 2),
-            "pid.derivative_filter_s": (0.005, 0.2, 2), "pid.tracking_s": (0.1, 10.0, 2)},
-    "lqr": {"lqr.q_angle": (0.5, 500.0, 2), "lqr.q_rate": (0.01, 50.0, 2),
-            "lqr.q_rotor": (0.001, 10.0, 2), "lqr.q_integral": (0.05, 500.0, 2),
-            "lqr.r": (0.05, 20.0, 2)},
+    "pid": {"pid.kp": (0.01, 20.0, 2), "pid.ki": (0.02, 20.0, 2), "pid.kd": (0.1, 30.0, 2),
+            "pid.derivative_filter_s": (0.005, 0.2, 2), "pid.tracking_s": (0.1, 20.0, 2)},
+    "lqr": {"lqr.q_angle": (1.0, 2000.0, 2), "lqr.q_rate": (0.001, 100.0, 2),
+            "lqr.q_rotor": (0.0001, 10.0, 2), "lqr.q_integral": (0.1, 5000.0, 2),
+            "lqr.r": (0.02, 20.0, 2)},
 }
-"""Each kind's search space: every gain it has that shapes the loop, ranges about a decade
-either side of the defaults (the paper's for the backstepping kinds)."""
+"""Each kind's search space: every gain it has that shapes the loop, ranges about a decade or
+more either side of the defaults (the paper's for the backstepping kinds; the pid's and lqr's
+design rules, docs/controller.md), reaching close to 0 where a default is 0 (the pitch
+``kp``, the lqr's rate and rotor weights): a log-uniform draw cannot reach 0 itself."""
 
 SCENARIOS = (("paper_sim1.yaml", ((15.0, 30.0), (50.0, 60.0))),
              ("paper_sim2.yaml", ((20.0, 60.0),)))
@@ -85,7 +89,7 @@ def _fmt(v: float) -> str:
 
 
 def draw(kind: str, budget: int, seed: int) -> list[tuple[str, ...]]:
-    """The overrides of every point: ``()`` (the defaults), then ``budget`` random ones."""
+    """The global half's overrides: ``()`` (the defaults), then ``budget`` random ones."""
     space = SPACES[kind]
     rng = random.Random(f"hil tune {kind} {seed}")
     points: list[tuple[str, ...]] = [()]
@@ -93,8 +97,55 @@ def draw(kind: str, budget: int, seed: int) -> list[tuple[str, ...]]:
         sets = []
         for key, (lo, hi, axes) in space.items():
             vals = [math.exp(rng.uniform(math.log(lo), math.log(hi))) for _ in range(axes)]
-            text = _fmt(vals[0]) if axes == 1 else "[" + ", ".join(map(_fmt, vals)) + "]"
-            sets.append(f"controller.{key}={text}")
+            sets.append(f"controller.{key}={_text(vals)}")
+        points.append(tuple(sets))
+    return points
+
+
+LOCAL_SIGMA = 0.35
+"""Spread of the local half's draws around the best point, in natural-log units (±35 %)."""
+
+
+def _parse(sets: Sequence[str]) -> dict[str, list[float]]:
+    out = {}
+    for o in sets:
+        key, text = o.split("=", 1)
+        key = key[len("controller."):]
+        out[key] = [float(v) for v in text.strip("[]").split(",")]
+    return out
+
+
+def _values(kind: str, sets: Sequence[str]) -> dict[str, list[float]]:
+    """Each gain of the kind's space at a point: its draws, or the defaults (point 0)."""
+    if sets:
+        return _parse(sets)
+    from hil.build import load_config
+
+    cfg = load_config(None, [f"controller.kind={kind}"])
+    out = {}
+    for key, (lo, hi, axes) in SPACES[kind].items():
+        v = cfg[f"controller.{key}"]
+        vals = [float(x) for x in (v if isinstance(v, list) else [v])][:axes]
+        out[key] = [min(max(x, lo), hi) for x in vals]  # a default of 0 starts at the floor
+    return out
+
+
+def _text(vals: Sequence[float]) -> str:
+    return _fmt(vals[0]) if len(vals) == 1 else "[" + ", ".join(map(_fmt, vals)) + "]"
+
+
+def refine(kind: str, center: Sequence[str], n: int, seed: int) -> list[tuple[str, ...]]:
+    """``n`` points around ``center`` (a point's overrides; ``()``: the defaults): each gain
+    times ``exp(N(0, LOCAL_SIGMA))``, clipped to its range."""
+    base = _values(kind, center)
+    rng = random.Random(f"hil tune {kind} {seed} local")
+    points = []
+    for _ in range(n):
+        sets = []
+        for key, (lo, hi, _axes) in SPACES[kind].items():
+            vals = [min(max(v * math.exp(rng.gauss(0.0, LOCAL_SIGMA)), lo), hi)
+                    for v in base[key]]
+            sets.append(f"controller.{key}={_text(vals)}")
         points.append(tuple(sets))
     return points
 
@@ -121,12 +172,33 @@ def tune(kind: str, budget: int, seed: int, executor, configs_dir: Path,
     UsageError
         A point whose config is refused (naming it), before anything runs.
     """
+    n_global = budget - budget // 2
+    total = 2 * (budget + 1)
+    done = [0]
+
+    def step(n: int) -> None:
+        done[0] += n
+        if progress is not None:
+            progress(done[0], total)
+
+    cands = [Candidate(i, (f"controller.kind={kind}", *sets))
+             for i, sets in enumerate(draw(kind, n_global, seed))]
+    _evaluate(cands, executor, configs_dir, step)
+    best = min(cands, key=lambda c: (c.score, c.index))
+    local = [Candidate(len(cands) + i, (f"controller.kind={kind}", *sets))
+             for i, sets in enumerate(refine(kind, best.overrides[1:], budget // 2, seed))]
+    _evaluate(local, executor, configs_dir, step)
+    return sorted(cands + local, key=lambda c: (c.score, c.index))
+
+
+def _evaluate(cands: list[Candidate], executor, configs_dir: Path, step) -> None:
+    """Run every candidate on both scenarios; fill in its reports and score."""
     from hil.build import load_config
     from hil.errors import ConfigError, UsageError
     from hil.sweep.executors import plan
 
-    cands = [Candidate(i, (f"controller.kind={kind}", *sets))
-             for i, sets in enumerate(draw(kind, budget, seed))]
+    if not cands:
+        return
     per_scenario = []
     for name, windows in SCENARIOS:
         path = configs_dir / name
@@ -137,8 +209,6 @@ def tune(kind: str, budget: int, seed: int, executor, configs_dir: Path,
             except ConfigError as exc:  # a draw the model refuses: the space is wrong
                 raise UsageError(f"point {c.index} ({' '.join(c.overrides)}): {exc}") from None
         per_scenario.append((cfgs, windows))
-    total = sum(len(cfgs) for cfgs, _ in per_scenario)
-    done = 0
     results: list[list[dict | None]] = []
     for cfgs, windows in per_scenario:
         out: list[dict | None] = [None] * len(cfgs)
@@ -146,14 +216,11 @@ def tune(kind: str, budget: int, seed: int, executor, configs_dir: Path,
         for idxs, reps in executor.run(cfgs, tasks, list(windows)):
             for i, rep in zip(idxs, reps):
                 out[i] = rep
-            done += len(idxs)
-            if progress is not None:
-                progress(done, total)
+            step(len(idxs))
         results.append(out)
     for c, r1, r2 in zip(cands, *results):
         c.reports = (r1, r2)
         c.score = objective((r1, r2))
-    return sorted(cands, key=lambda c: (c.score, c.index))
 
 
 def render(kind: str, best: Candidate, default: Candidate, budget: int, seed: int,
@@ -161,8 +228,8 @@ def render(kind: str, best: Candidate, default: Candidate, budget: int, seed: in
     """The winner as a config layer (YAML), with how it was found in its header."""
     lines = [f"# Tuned gains of controller.kind {kind}: hil tune (hil/sweep/tune.py).",
              f"# Written by: {command}",
-             f"# Budget: the defaults and {budget} random points (seed {seed}), each on "
-             "paper_sim1 and paper_sim2,",
+             f"# Budget: the defaults and {budget} points (seed {seed}; half global, half "
+             "around the best of those), each on paper_sim1 and paper_sim2,",
              "# nominal plant. Objective (lower is better; every target met scores <= 6):",
              "#   sim1 max|e| [15,30)/1.0 deg + sim1 max|e| [50,60)/0.5 deg + sim2 RMSE "
              "[20,60)/(1.0 yaw, 1.5 pitch) deg,",
