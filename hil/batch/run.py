@@ -41,6 +41,7 @@ from hil.batch.model import NominalArrays, PerPoint, PlantArrays, pair, per_poin
 from hil.batch.monitor import MonitorArrays
 from hil.batch.sensors import HostRigArrays, NoiseStreams, Quantiser, SensorArrays
 from hil.config import Config
+from hil.config.schema import BACKSTEPPING_KINDS
 from hil.references import Sinusoid
 from hil.safety import SafetyLimits
 from hil.sim_device import TrmsPlantPort
@@ -82,8 +83,11 @@ def batch_key(cfg: Config) -> tuple:
         ("rk4_substeps", int(cfg["plant.rk4_substeps"])),
         ("sensors.ideal", ideal),
         ("tacho_noise", cfg["sensors.tacho_noise_rad_s"] > 0.0),
-        ("controller", c["kind"], build.backstepping_structure(cfg), c["observer_input"],
-         bool(c["saturation_compensation"])),
+        # The baselines have neither observer input nor saturation compensation: those keys
+        # would split their batches for nothing.
+        ("controller", c["kind"], build.backstepping_structure(cfg),
+         *((c["observer_input"], bool(c["saturation_compensation"]))
+           if c["kind"] in BACKSTEPPING_KINDS else ())),
         ("estimator", None if ideal else (e["model"], e["deadband_counts"] > 0.0)),
         ("monitor", int(m["decimation"]) if m["enabled"] and not ideal else None),
         ("sinusoid_reference", cfg["scenario.reference.kind"] == "sinusoid"),
@@ -94,8 +98,8 @@ def batch_key(cfg: Config) -> tuple:
 
 BATCH_KINDS = ("dobc", "integral-backstepping", "backstepping", "pid", "lqr")
 """The ``controller.kind`` values the batch simulator runs (the baselines through
-``hil.batch.baselines``); a sweep runs the others one point at a time
-(``hil.sweep.executors.plan``)."""
+``hil.batch.baselines``): every kind today. A kind left out of it would run one point at a
+time in a sweep (``hil.sweep.executors.plan``)."""
 
 
 def supports(cfg: Config) -> bool:
