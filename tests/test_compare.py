@@ -20,15 +20,23 @@ def compare_json(*args: str) -> dict:
 def test_each_row_is_what_hil_simulate_reports_for_its_kind():
     got = compare_json(SIM1, "--kinds", "dobc,backstepping,integral-backstepping", *SHORT)
     assert [r["kind"] for r in got["runs"]] == ["dobc", "backstepping", "integral-backstepping"]
+    from hil.commands.compare import tuned_overrides
+
     for r in got["runs"]:
-        code, out, err = cli("simulate", SIM1, "--no-record", "--json", *SHORT, "--set",
-                             f"controller.kind={r['kind']}")
+        # The row's flags: the kind's tuned layer (configs/tuned/), the command's --set, the kind.
+        assert r["overrides"] == [*tuned_overrides(r["kind"]), "scenario.duration_s=4",
+                                  f"controller.kind={r['kind']}"]
+        code, out, err = cli("simulate", SIM1, "--no-record", "--json", "--window", "1:4",
+                             *[a for o in r["overrides"] for a in ("--set", o)])
         assert code == 0, err
         alone = json.loads(out)
         for key in ("windows", "overall", "saturation_fraction", "control_effort", "ticks"):
             assert r[key] == alone[key], (r["kind"], key)
         assert r["failed"] is None
-        assert f"controller.kind={r['kind']}" in r["overrides"]
+    assert tuned_overrides("backstepping"), "configs/tuned/backstepping.yaml is checked in"
+    plain = compare_json(SIM1, "--kinds", "backstepping", "--gains", "defaults", *SHORT)["runs"]
+    assert plain[0]["overrides"] == ["scenario.duration_s=4", "controller.kind=backstepping"]
+    assert plain[0]["windows"] != got["runs"][1]["windows"]  # the tuned gains made a difference
     # The kinds differ: a comparison of one law with itself would pass the loop above too.
     yaw = {r["kind"]: r["windows"][0]["pitch"]["iae_deg_s"] for r in got["runs"]}
     assert len(set(yaw.values())) == 3, yaw
@@ -124,8 +132,9 @@ def test_plants_give_each_kind_its_distribution_over_the_feasible_plants(tmp_pat
         assert feasible == [True, False, True]
         assert "main" in r["per_plant"][1]["infeasible_reason"]
         # Each plant's row is hil simulate of the plant's --set flags.
-        code, out, err = cli("simulate", SIM1, "--no-record", "--json", *SHORT, "--set",
-                             f"controller.kind={r['kind']}", "--set", "truth.tail.a=0.10",
+        code, out, err = cli("simulate", SIM1, "--no-record", "--json", "--window", "1:4",
+                             *[a for o in r["overrides"] for a in ("--set", o)],
+                             "--set", "truth.tail.a=0.10",
                              "--set", "truth.tail.b_pos=0.13", "--set", "truth.tail.b_neg=0.13")
         assert code == 0, err
         assert r["per_plant"][2]["windows"] == json.loads(out)["windows"]
