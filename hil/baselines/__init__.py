@@ -24,7 +24,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-__all__ = ["ControlRecord", "DesignError", "build"]
+__all__ = ["ControlRecord", "Baseline", "DesignError", "build"]
 
 
 def _rows(n: int) -> list[list[float]]:
@@ -52,6 +52,42 @@ class ControlRecord:
     dhat: list[list[float]] = field(default_factory=lambda: _rows(3))
     u_requested: list[float] = field(default_factory=lambda: [0.0, 0.0])
     pending: tuple | None = None
+
+
+class Baseline:
+    """What every baseline shares: :meth:`step` is :meth:`output` then :meth:`update`, so the
+    two ways of running a tick cannot part."""
+
+    def output(self, st, t: float, x, xd, xd_dot, u_applied) -> list[float]:
+        raise NotImplementedError
+
+    def update(self, st) -> None:
+        raise NotImplementedError
+
+    def step(self, st, t: float, x, xd, xd_dot, u_applied) -> list[float]:
+        """One control tick: :meth:`output` then :meth:`update`.
+
+        Parameters
+        ----------
+        st : ControlRecord
+            The controller's state; advanced to the next tick.
+        t : float
+            Time of this sample (s).
+        x : sequence of float
+            The estimated state ``(yaw, pitch, yaw_rate, pitch_rate, u_tail, u_main)``.
+        xd, xd_dot : sequence of float
+            The reference of ``(yaw, pitch)`` (rad) and its derivative (rad/s).
+        u_applied : sequence of float
+            The input in effect (V).
+
+        Returns
+        -------
+        list of float
+            ``[u_tail, u_main]`` (V), saturated at ``±params.input_limit_v``.
+        """
+        u = self.output(st, t, x, xd, xd_dot, u_applied)
+        self.update(st)
+        return u
 
 
 class DesignError(ValueError):

@@ -58,7 +58,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hil.baselines import ControlRecord, DesignError
+from hil.baselines import Baseline, ControlRecord, DesignError
 from hil.baselines.linear import (
     dare,
     dare_residual,
@@ -294,7 +294,7 @@ class LqrState(ControlRecord):
                         pending=self.pending, integral=list(self.integral))
 
 
-class LqrController:
+class LqrController(Baseline):
     """LQI at hover (module docstring), saturating at ``±params.input_limit_v``.
 
     What the recording's control fields hold (yaw / tail first):
@@ -404,28 +404,3 @@ class LqrController:
             i1 = i1 + d1
         st.integral = [i0, i1]
         st.pending = None
-
-    def step(self, st: LqrState, t: float, x, xd, xd_dot, u_applied) -> list[float]:
-        """One control tick: :meth:`output` then :meth:`update`.
-
-        Parameters
-        ----------
-        st : LqrState
-            The controller's state; advanced to the next tick.
-        t : float
-            Time of this sample (s) (unused: the law is time-invariant).
-        x : sequence of float
-            The estimated state ``(yaw, pitch, yaw_rate, pitch_rate, u_tail, u_main)``.
-        xd, xd_dot : sequence of float
-            The reference of ``(yaw, pitch)`` (rad) and its derivative (rad/s).
-        u_applied : sequence of float
-            The input in effect (V; unused).
-
-        Returns
-        -------
-        list of float
-            ``[u_tail, u_main]`` (V), saturated at ``±params.input_limit_v``.
-        """
-        u = self.output(st, t, x, xd, xd_dot, u_applied)
-        self.update(st)
-        return u

@@ -43,7 +43,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from hil.baselines import ControlRecord, DesignError
+from hil.baselines import Baseline, ControlRecord, DesignError
 from hil.plant import RotorMap, TrmsParams
 
 __all__ = ["PidGains", "PidState", "PidController", "AxisModel", "axis_models", "hold_voltage",
@@ -249,7 +249,7 @@ class PidState(ControlRecord):
                         rate_f=list(self.rate_f), started=self.started)
 
 
-class PidController:
+class PidController(Baseline):
     """Decoupled PID per axis (module docstring), saturating at ``±params.input_limit_v``.
 
     What the recording's control fields hold (per axis, yaw / tail first):
@@ -361,29 +361,3 @@ class PidController:
         st.rate_f = [rf0, rf1]
         st.started = True
         st.pending = None
-
-    def step(self, st: PidState, t: float, x, xd, xd_dot, u_applied) -> list[float]:
-        """One control tick: :meth:`output` then :meth:`update`.
-
-        Parameters
-        ----------
-        st : PidState
-            The controller's state; advanced to the next tick.
-        t : float
-            Time of this sample (s) (unused: the law is time-invariant).
-        x : sequence of float
-            The estimated state ``(yaw, pitch, yaw_rate, pitch_rate, u_tail, u_main)``.
-        xd, xd_dot : sequence of float
-            The reference of ``(yaw, pitch)`` (rad) and its derivative (rad/s).
-        u_applied : sequence of float
-            The input in effect (V; unused: the anti-windup uses the controller's own
-            saturated output).
-
-        Returns
-        -------
-        list of float
-            ``[u_tail, u_main]`` (V), saturated at ``±params.input_limit_v``.
-        """
-        u = self.output(st, t, x, xd, xd_dot, u_applied)
-        self.update(st)
-        return u
