@@ -136,6 +136,14 @@ SCHEMA: dict = {
         "centrifugal_term": Choice("paper", "pitch centrifugal torque: eq. 69's (A+B+C) "
                                    "or the energy-conserving Lagrangian (E-D) (docs/plant.md)",
                                    ("paper", "lagrangian")),
+        "yaw_inertia_scale": Number(1.0, "the beam's yaw inertia relative to what the masses "
+                                    "and lengths give (unmodelled shapes, cables): multiplies "
+                                    "D, E, F; the gravity torque stays the masses' (1)",
+                                    lo=0, lo_open=True),
+        "pitch_inertia_scale": Number(1.0, "the beam's pitch inertia relative to what the "
+                                      "masses and lengths give (unmodelled shapes, cables): "
+                                      "multiplies J_v; the gravity torque stays the masses' (1)",
+                                      lo=0, lo_open=True),
         "rotor_slope_min_n_per_v": Number(
             0.01, "smallest thrust slope dF/du allowed over the input range (N/V): "
             "Assumption 2", lo=0, lo_open=True),
@@ -209,30 +217,33 @@ SCHEMA: dict = {
         "mu": Number(20.0, "observer gain mu_1 of eq. 78 (1/s)"),
         "gamma": Number(10.0, "command-filter cut-off (rad/s), eq. 79"),
         "pid": {
-            "kp": Vector([2.0, 8.0], "kind pid: proportional gain (V/rad), yaw and pitch",
+            "kp": Vector([1.08, 0.0], "kind pid: proportional gain (V/rad), yaw and pitch; "
+                         "the defaults place the poles of each axis's linearised loop "
+                         "(hil.baselines.pid.pole_placement_gains)", positive=False, lo=0.0),
+            "ki": Vector([0.249, 0.233], "kind pid: integral gain (V/(rad s)), yaw and pitch",
                          positive=False, lo=0.0),
-            "ki": Vector([0.5, 4.0], "kind pid: integral gain (V/(rad s)), yaw and pitch",
-                         positive=False, lo=0.0),
-            "kd": Vector([2.0, 4.0], "kind pid: derivative gain (V s/rad) on the measured "
+            "kd": Vector([1.57, 2.70], "kind pid: derivative gain (V s/rad) on the measured "
                          "rate, yaw and pitch", positive=False, lo=0.0),
             "derivative_filter_s": Vector([0.02, 0.02], "kind pid: time constant of the "
                                           "derivative's first-order filter (s)", positive=True),
-            "tracking_s": Vector([1.0, 1.0], "kind pid: anti-windup back-calculation time "
+            "tracking_s": Vector([1.44, 5.06], "kind pid: anti-windup back-calculation time "
                                  "constant (s)", positive=True),
             "feedforward": Bool(True, "kind pid: add the main-rotor voltage that holds the "
                                 "reference pitch against gravity (the model's thrust map "
                                 "inverted)"),
         },
         "lqr": {
-            "q_angle": Vector([10.0, 10.0], "kind lqr: weight of the yaw and pitch errors "
-                              "(1/rad^2)", positive=True),
-            "q_rate": Vector([1.0, 1.0], "kind lqr: weight of the yaw and pitch rates "
+            "q_angle": Vector([131.0, 131.0], "kind lqr: weight of the yaw and pitch errors "
+                              "(1/rad^2); the defaults are Bryson's rule "
+                              "(hil.baselines.lqr.bryson_weights)", positive=True),
+            "q_rate": Vector([0.0, 0.0], "kind lqr: weight of the yaw and pitch rates "
                              "(s^2/rad^2)", positive=False, lo=0.0),
             "q_rotor": Vector([0.0, 0.0], "kind lqr: weight of the tail and main rotors' lagged "
                               "voltages (1/V^2)", positive=False, lo=0.0),
-            "q_integral": Vector([5.0, 5.0], "kind lqr: weight of the integrals of the yaw and "
-                                 "pitch errors (1/(rad^2 s^2))", positive=False, lo=0.0),
-            "r": Vector([1.0, 1.0], "kind lqr: weight of the tail and main inputs (1/V^2)",
+            "q_integral": Vector([4.0, 4.0], "kind lqr: weight of the integrals of the yaw and "
+                                 "pitch errors (1/(rad^2 s^2)); 0 has no stabilising design",
+                                 positive=False, lo=0.0),
+            "r": Vector([0.16, 3.97], "kind lqr: weight of the tail and main inputs (1/V^2)",
                         positive=True),
             "hover_pitch_deg": Number(0.0, "kind lqr: the pitch (deg) of the hover the model is "
                                       "linearised at"),
