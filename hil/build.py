@@ -85,9 +85,10 @@ def check(cfg: Config) -> None:
     else:
         timed = ("estimator.bandwidth_rad_s",)
     for key in timed:
-        if cfg[key] * Ts > 0.5:
-            raise ConfigError(key, f"{cfg[key]} times the sample time {Ts:g} s is "
-                              f"{cfg[key] * Ts:.3g}; keep it <= 0.5 so the sampled loop behaves "
+        value = max(cfg[key]) if isinstance(cfg[key], list) else cfg[key]
+        if value * Ts > 0.5:
+            raise ConfigError(key, f"{value} times the sample time {Ts:g} s is "
+                              f"{value * Ts:.3g}; keep it <= 0.5 so the sampled loop behaves "
                               "like the analysed continuous one (raise scenario.rate_hz or lower "
                               "the gain)")
     plant_params(cfg, check=True)
@@ -225,7 +226,7 @@ def truth_changes(cfg: Config) -> list[tuple[str, Any, Any]]:
 def trms_gains(cfg: Config) -> TrmsGains:
     c = cfg["controller"]
     return TrmsGains(A1=tuple(c["A1"]), A2=tuple(c["A2"]), A3=tuple(c["A3"]),
-                     Lambda2=tuple(c["Lambda2"]), mu=c["mu"], gamma=c["gamma"])
+                     Lambda2=tuple(c["Lambda2"]), mu=tuple(c["mu"]), gamma=c["gamma"])
 
 
 def controller(cfg: Config):

@@ -86,8 +86,9 @@ class Step:
         Diagonal of ``A_i`` (> 0).
     Lambda : sequence of float or None
         Diagonal of ``Lambda_i`` (> 0), or ``None`` for no integrator in this step.
-    mu : float or None
-        Observer gain (1/s), or ``None`` for no disturbance observer in this step.
+    mu : float, sequence of float or None
+        Observer gain (1/s), one for every channel or one per channel (``n`` values), or
+        ``None`` for no disturbance observer in this step.
     y : callable ``(x) -> sequence`` or None
         The coordinate of this step; ``None`` means ``x[offset:offset + n]``.
     offset : int
@@ -101,13 +102,21 @@ class Step:
     g: ModelFn
     A: tuple[float, ...]
     Lambda: tuple[float, ...] | None = None
-    mu: float | None = None
+    mu: float | tuple[float, ...] | None = None
     y: Callable[[Vec], Vec] | None = None
     offset: int = 0
     diagonal_g: bool = True
 
     def coordinate(self) -> Callable[[Vec], Vec]:
         return self.y if self.y is not None else _default_slice(self.offset, self.offset + self.n)
+
+    def mus(self) -> tuple[float, ...] | None:
+        """The observer gain of each channel (``n`` values), or ``None`` without observer."""
+        if self.mu is None or (isinstance(self.mu, int | float) and not self.mu):
+            return None  # None or 0: no observer, as before gains per channel
+        if isinstance(self.mu, int | float):
+            return (float(self.mu),) * self.n
+        return tuple(float(m) for m in self.mu)
 
 
 def gain_problems(steps: Sequence[Step], gamma: float) -> list[tuple[str, str]]:
@@ -137,8 +146,12 @@ def gain_problems(steps: Sequence[Step], gamma: float) -> list[tuple[str, str]]:
             problems.append((name, f"J{i} is not Hurwitz (eigenvalues "
                                    f"{', '.join(f'{e:.3g}' for e in eig)}); §3.4 needs every "
                                    "eigenvalue in the open left half-plane, i.e. A, Lambda > 0"))
-        if s.mu is not None and not s.mu > 0:
-            problems.append((f"mu{i}", f"must be > 0, got {s.mu}"))
+        if s.mu is not None:
+            mus = s.mus()
+            if len(mus) != s.n:
+                problems.append((f"mu{i}", f"needs 1 or {s.n} values, got {len(mus)}"))
+            elif not all(m > 0 for m in mus):
+                problems.append((f"mu{i}", f"must be > 0, got {s.mu}"))
     return problems
 
 
@@ -245,8 +258,10 @@ class DobcController:
         # Exact first-order step for eps: eps <- ae eps + be w.
         self._ae = [[math.exp(-a * Ts) for a in s.A] for s in self.steps]
         self._be = [[(1.0 - math.exp(-a * Ts)) / a for a in s.A] for s in self.steps]
-        self._ao = [math.exp(-s.mu * Ts) if s.mu else 0.0 for s in self.steps]
-        self._co = [(1.0 - ao) / Ts for ao in self._ao]
+        # Observer constants per step and channel (0.0 where the step has no observer).
+        self._ao = [[math.exp(-m * Ts) for m in s.mus()] if s.mus() is not None else [0.0] * s.n
+                    for s in self.steps]
+        self._co = [[(1.0 - ao) / Ts for ao in aos] for aos in self._ao]
         self.source = self._generate()
         namespace = {
             "Y": tuple(self._y), "Fn": tuple(s.f for s in self.steps),
@@ -318,9 +333,9 @@ class DobcController:
 
     def _start(self, st: DobcState, x: Vec) -> None:
         for i, s in enumerate(self.steps):
-            if s.mu:  # delta_0 = -c y_0 so that dhat_0 = 0 (no phantom disturbance)
+            if s.mus() is not None:  # delta_0 = -c y_0 so that dhat_0 = 0 (no phantom disturbance)
                 c = self._co[i]
-                st.delta[i] = [-c * yj for yj in self._y[i](x)]
+                st.delta[i] = [-cj * yj for cj, yj in zip(c, self._y[i](x))]
 
     def _generate(self) -> str:
         """Source of the tick function, unrolled over steps and channels.
@@ -351,8 +366,8 @@ class DobcController:
                 L.append(f"    z{i}_{j} = {r} - y{i}[{j}]")
                 L.append(f"    zb{i}_{j} = z{i}_{j} - eps[{i}][{j}]")
                 terms = [rd, f"- f{i}[{j}]", f"+ {s.A[j]!r} * z{i}_{j}"]
-                if s.mu:
-                    L.append(f"    dh{i}_{j} = delta[{i}][{j}] + {self._co[i]!r} * y{i}[{j}]")
+                if s.mus() is not None:
+                    L.append(f"    dh{i}_{j} = delta[{i}][{j}] + {self._co[i][j]!r} * y{i}[{j}]")
                     terms.append(f"- dh{i}_{j}")
                 if s.Lambda is not None:
                     terms.append(f"+ {s.Lambda[j]!r} * xi[{i}][{j}]")
@@ -374,7 +389,8 @@ class DobcController:
             L.append(f"    st.zbar[{i}] = [{', '.join(f'zb{i}_{j}' for j in ch)}]")
             L.append(f"    st.v[{i}] = [{vs}]")
             L.append(f"    st.dhat[{i}] = " + (f"[{', '.join(f'dh{i}_{j}' for j in ch)}]"
-                                              if s.mu else f"[{', '.join(['0.0'] * n)}]"))
+                                              if s.mus() is not None
+                                              else f"[{', '.join(['0.0'] * n)}]"))
         n = self.steps[last].n
         for j in range(n):
             L.append(f"    u{j} = v{last}_{j}")
@@ -408,7 +424,7 @@ class DobcController:
             if i < last:
                 L.append(f"    vf[{i}] = [" + ", ".join(
                     f"vf{i}_{j} + {bf!r} * (v{i}_{j} - vf{i}_{j})" for j in ch) + "]")
-            if s.mu:
+            if s.mus() is not None:
                 if i == last:
                     w_in = [f"u_applied[{k}]" for k in ch]
                 elif self.virtual_observer:
@@ -418,7 +434,8 @@ class DobcController:
                     w_in = [f"w{i}[{k}]" for k in ch]
                 a, c = self._ao[i], self._co[i]
                 L.append(f"    delta[{i}] = [" + ", ".join(
-                    f"{a!r} * delta[{i}][{j}] - {1.0 - a!r} * ({c!r} * y{i}[{j}] + f{i}[{j}] + "
+                    f"{a[j]!r} * delta[{i}][{j}] - {1.0 - a[j]!r} * ({c[j]!r} * y{i}[{j}] + "
+                    f"f{i}[{j}] + "
                     + " + ".join(f"{g_entry(i, j, k)} * {w_in[k]}" for k in ch
                                  if g_entry(i, j, k) != "0.0") + ")" for j in ch) + "]")
         L.append(f"    st.eps = [{', '.join(f'ne{i}' for i in range(N))}]")

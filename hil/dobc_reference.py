@@ -60,7 +60,8 @@ class ReferenceDobc:
         y = [self.coord(i, x) for i in range(N)]
         f = [np.array(s.f(t, x, u_applied, None), float) for s in self.steps]
         g = [self.gmat(i, t, x, u_applied) for i in range(N)]
-        obs_a = [math.exp(-s.mu * Ts) if s.mu else None for s in self.steps]
+        obs_a = [np.exp(-np.array(s.mus()) * Ts) if s.mus() is not None else None
+                 for s in self.steps]
         obs_c = [(1 - a) / Ts if a is not None else None for a in obs_a]
         if not self.started:
             for i in range(N):
@@ -77,7 +78,7 @@ class ReferenceDobc:
                 r_dot = (1 - af) * (v[i - 1] - self.vf[i - 1]) / Ts
             z.append(r - y[i])
             zbar.append(z[i] - self.eps[i])
-            dhat.append(self.delta[i] + obs_c[i] * y[i] if s.mu else np.zeros(s.n))
+            dhat.append(self.delta[i] + obs_c[i] * y[i] if obs_a[i] is not None else np.zeros(s.n))
             rhs = r_dot - f[i] - dhat[i] + np.array(s.A) * z[i]
             if s.Lambda is not None:
                 rhs = rhs + np.array(s.Lambda) * self.xi[i]
@@ -101,7 +102,7 @@ class ReferenceDobc:
                                + (1 - np.exp(-A * Ts)) / A * (g[i] @ w))
             if s.Lambda is not None:
                 self.xi[i] = self.xi[i] + Ts * zbar[i]
-            if s.mu:
+            if obs_a[i] is not None:
                 if i == N - 1:
                     w_obs = np.array(u_applied, float)
                 elif self.virtual:

@@ -36,15 +36,15 @@ __all__ = ["TrmsGains", "build_trms_controller", "nominal_beam_accel", "trms_ste
 class TrmsGains:
     """Gains of eqs. 77–82, per axis ``(yaw, pitch)``.
 
-    ``A1``, ``A2``, ``A3`` (1/s), ``Lambda2`` (1/s^2), observer gain ``mu`` (1/s, eq. 78) and
-    command-filter cut-off ``gamma`` (rad/s, eq. 79).
+    ``A1``, ``A2``, ``A3`` (1/s), ``Lambda2`` (1/s^2), observer gain ``mu`` (1/s, eq. 78;
+    one number for both axes or a pair) and command-filter cut-off ``gamma`` (rad/s, eq. 79).
     """
 
     A1: tuple[float, float] = (1.5, 1.5)
     A2: tuple[float, float] = (4.0, 4.0)
     A3: tuple[float, float] = (10.0, 10.0)
     Lambda2: tuple[float, float] = (1.0, 1.0)
-    mu: float = 20.0
+    mu: float | tuple[float, float] = 20.0
     gamma: float = 10.0
 
 
@@ -95,7 +95,8 @@ def trms_steps(p: TrmsParams, gains: TrmsGains, observer: bool = True,
         Step(n=2, f=f_kin, g=g_kin, A=tuple(gains.A1), offset=0),
         Step(n=2, f=f1, g=g1, A=tuple(gains.A2),
              Lambda=tuple(gains.Lambda2) if integrator else None,
-             mu=gains.mu if observer else None, offset=2),
+             mu=(gains.mu if isinstance(gains.mu, int | float) else tuple(gains.mu))
+             if observer else None, offset=2),
         Step(n=2, f=f3, g=g3, A=tuple(gains.A3), y=rho1),
     ]
 

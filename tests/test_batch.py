@@ -188,7 +188,7 @@ def test_every_reading_through_the_exact_path_gives_the_same_run(monkeypatch):
 def test_the_controller_constants_are_the_dobc_controllers():
     """DobcConstants computes what DobcController computes, bit for bit, for varied gains
     and structures, and the batch controller built from either is the same."""
-    cfgs = [load(SIM1, "controller.gamma=17.3", "controller.mu=33.1",
+    cfgs = [load(SIM1, "controller.gamma=17.3", "controller.mu=[33.1, 7.5]",
                  "controller.A1=[1.1, 2.3]", "controller.A2=[3.7, 5.2]",
                  "controller.A3=[9.5, 12.25]", "controller.Lambda2=[0.7, 1.9]"),
             load(SIM1, "controller.disturbance_observer=false", "controller.integrator=false",
@@ -217,7 +217,7 @@ def test_the_controller_constants_are_the_dobc_controllers():
 SIM1_POINTS = [
     (),
     ("controller.gamma=25",),
-    ("controller.mu=45", "scenario.seed=11"),
+    ("controller.mu=[0.15, 45]", "scenario.seed=11"),  # the observer gain per axis
     ("controller.Lambda2=[2.5, 0.5]", "controller.A2=[5, 6]"),
     ("estimator.bandwidth_rad_s=9",),
     ("truth.main.a=0.65", "truth.l_cb=0.27", "truth.tail.time_constant_s=0.45"),

@@ -77,7 +77,8 @@ def test_what_if_replay_writes_an_open_loop_recording(recordings, tmp_path, caps
             ["enc_pitch"]).all()
     assert (rec.columns("/trms/control")["cmd_main_mv"] != orig.columns("/trms/control")
             ["cmd_main_mv"]).any()
-    assert json.loads(rec.metadata["config"]["resolved_json"])["controller"]["mu"] == 5.0
+    # controller.mu is per axis (yaw, pitch); one number stands for both.
+    assert json.loads(rec.metadata["config"]["resolved_json"])["controller"]["mu"] == [5.0, 5.0]
 
 
 def test_report_of_a_recording_equals_the_run_report(recordings, capsys):

@@ -153,8 +153,9 @@ class DobcConstants:
         self._kf = (1.0 - self._af) / Ts
         self._ae = [[math.exp(-a * Ts) for a in s.A] for s in self.steps]
         self._be = [[(1.0 - math.exp(-a * Ts)) / a for a in s.A] for s in self.steps]
-        self._ao = [math.exp(-s.mu * Ts) if s.mu else 0.0 for s in self.steps]
-        self._co = [(1.0 - ao) / Ts for ao in self._ao]
+        self._ao = [[math.exp(-m * Ts) for m in s.mus()] if s.mus() is not None else [0.0] * s.n
+                    for s in self.steps]
+        self._co = [[(1.0 - ao) / Ts for ao in aos] for aos in self._ao]
 
 
 class ControllerArrays(PerPoint):
@@ -178,11 +179,11 @@ class ControllerArrays(PerPoint):
         if c0.N != 3 or any(s.n != 2 or not s.diagonal_g for s in c0.steps):
             raise ValueError("the batch controller is the TRMS's: three diagonal steps of two")
         s1, s2, s3 = c0.steps
-        if s1.mu or s1.Lambda is not None or s3.mu or s3.Lambda is not None:
+        if s1.mus() or s1.Lambda is not None or s3.mus() or s3.Lambda is not None:
             raise ValueError("the batch controller has an observer and an integrator in step "
                              "2 only, as hil.trms_control")
         self.model = model
-        self.observer = bool(s2.mu)
+        self.observer = s2.mus() is not None
         self.integrator = s2.Lambda is not None
         self.virtual = c0.virtual_observer
         self.satcomp = c0.saturation_compensation
@@ -201,10 +202,10 @@ class ControllerArrays(PerPoint):
         self.BF = per_point([1.0 - c._af for c in cs])
         self.AE0, self.AE1, self.AE2 = (per_step("_ae", i) for i in range(3))
         self.BE0, self.BE1, self.BE2 = (per_step("_be", i) for i in range(3))
-        self.CO = per_point([c._co[1] for c in cs])
-        self.NCO = per_point([-c._co[1] for c in cs])
-        self.AO = per_point([c._ao[1] for c in cs])
-        self.OAO = per_point([1.0 - c._ao[1] for c in cs])
+        self.CO = pair(*([c._co[1][j] for c in cs] for j in (0, 1)))
+        self.NCO = pair(*([-c._co[1][j] for c in cs] for j in (0, 1)))
+        self.AO = pair(*([c._ao[1][j] for c in cs] for j in (0, 1)))
+        self.OAO = pair(*([1.0 - c._ao[1][j] for c in cs] for j in (0, 1)))
         self.LO = pair([c.u_min[0] for c in cs], [c.u_min[1] for c in cs])
         self.HI = pair([c.u_max[0] for c in cs], [c.u_max[1] for c in cs])
         self.started = False

@@ -214,7 +214,8 @@ SCHEMA: dict = {
         "A2": Vector([4.0, 4.0], "A2 (1/s), yaw and pitch", positive=False),
         "A3": Vector([10.0, 10.0], "A3 (1/s), yaw and pitch", positive=False),
         "Lambda2": Vector([1.0, 1.0], "Lambda2 (1/s^2), yaw and pitch", positive=False),
-        "mu": Number(20.0, "observer gain mu_1 of eq. 78 (1/s)"),
+        "mu": Vector([20.0, 20.0], "observer gain mu of eq. 78 (1/s), yaw and pitch (one number "
+                     "for both)", positive=False),
         "gamma": Number(10.0, "command-filter cut-off (rad/s), eq. 79"),
         "pid": {
             "kp": Vector([1.08, 0.0], "kind pid: proportional gain (V/rad), yaw and pitch; "
