@@ -33,7 +33,7 @@ __all__ = ["SPACES", "TARGETS", "Candidate", "objective", "draw", "refine", "tun
 SPACES: dict[str, dict[str, tuple[float, float, int]]] = {
     # key (under controller.) -> (low, high, axes): 2 draws a yaw and a pitch value.
     "dobc": {"A1": (0.5, 5.0, 2), "A2": (1.0, 15.0, 2), "A3": (3.0, 40.0, 2),
-             "Lambda2": (0.1, 5.0, 2), "mu": (5.0, 100.0, 1), "gamma": (5.0, 50.0, 1)},
+             "Lambda2": (0.1, 5.0, 2), "mu": (1.0, 100.0, 2), "gamma": (5.0, 50.0, 1)},
     "integral-backstepping": {"A1": (0.5, 5.0, 2), "A2": (1.0, 15.0, 2), "A3": (3.0, 40.0, 2),
                               "Lambda2": (0.1, 5.0, 2), "gamma": (5.0, 50.0, 1)},
     "backstepping": {"A1": (0.5, 5.0, 2), "A2": (1.0, 15.0, 2), "A3": (3.0, 40.0, 2),
