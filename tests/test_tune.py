@@ -101,3 +101,21 @@ def test_the_local_half_draws_around_its_centre_inside_the_space(kind):
             < 1.5 * LOCAL_SIGMA, key
     for sets in near[:5]:
         load_config(None, [f"controller.kind={kind}", *sets])
+
+
+def test_a_point_over_the_actuator_budget_scores_infinity():
+    from hil.sweep.tune import SAT_EXTRA, TV_FACTOR, within_budget
+
+    def rep(tv_main: float, sat_main: float) -> dict:
+        return {"control_effort": {"tail_total_variation_v": 10.0,
+                                   "main_total_variation_v": tv_main},
+                "saturation_fraction": {"tail": 0.0, "main": sat_main}}
+
+    ref = [rep(50.0, 0.10), rep(40.0, 0.10)]
+    assert within_budget([rep(50.0 * TV_FACTOR, 0.10 + SAT_EXTRA), rep(40.0, 0.1)], ref)
+    assert not within_budget([rep(50.0 * TV_FACTOR + 0.1, 0.1), rep(40.0, 0.1)], ref)
+    assert not within_budget([rep(50.0, 0.1), rep(40.0, 0.10 + SAT_EXTRA + 0.01)], ref)
+    good = [{**_report(0.1), **rep(50.0, 0.1)}, {**_report(0.1), **rep(40.0, 0.1)}]
+    bad = [good[0], {**_report(0.1), **rep(200.0, 0.1)}]
+    assert math.isfinite(objective(good, ref)) and objective(bad, ref) == math.inf
+    assert objective(bad) == objective(good)  # without a reference: the tracking terms alone

@@ -16,6 +16,12 @@ little more. So every kind gets the same treatment (``hil tune KIND``):
   over [20, 60) s divided by 1.0 deg (yaw) and 1.5 deg (pitch): each metric over the
   project's target for it, so a point that meets every target scores at most 6. A point that
   fails in either scenario (a limit, divergence) scores infinity.
+- **The same actuator budget** (:func:`within_budget`): in each scenario and on each rotor, the
+  command's total variation at most :data:`TV_FACTOR` times, and the share of ticks at the
+  input limit at most :data:`SAT_EXTRA` more than, the paper's law with the paper's gains
+  (``dobc`` at the schema's defaults, run first). A point over it scores infinity. Without
+  it the windows alone reward a start-up that bangs the main rotor between its limits for
+  18 s (paper_sim2's [20, 60) window does not see it): tracking bought with the actuator.
 
 The lowest score wins; :func:`render` writes it as a config layer (``configs/tuned/``).
 """
@@ -28,7 +34,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-__all__ = ["SPACES", "TARGETS", "Candidate", "objective", "draw", "refine", "tune", "render"]
+__all__ = ["SPACES", "TARGETS", "TV_FACTOR", "SAT_EXTRA", "Candidate", "objective",
+           "within_budget", "draw", "refine", "tune", "render"]
 
 SPACES: dict[str, dict[str, tuple[float, float, int]]] = {
     # key (under controller.) -> (low, high, axes): 2 draws a yaw and a pitch value.
@@ -68,10 +75,32 @@ class Candidate:
     score: float = math.inf
 
 
-def objective(reports: Sequence[dict]) -> float:
+TV_FACTOR = 2.0
+"""A command's total variation may be this many times the paper's law's."""
+SAT_EXTRA = 0.05
+"""A rotor's share of ticks at the input limit may exceed the paper's law's by this much."""
+
+
+def within_budget(reports: Sequence[dict], reference: Sequence[dict]) -> bool:
+    """Whether a point's commands stay within the actuator budget set by ``reference`` (the
+    paper's law's reports of the same scenarios)."""
+    for rep, ref in zip(reports, reference):
+        for rotor in ("tail", "main"):
+            tv = f"{rotor}_total_variation_v"
+            if rep["control_effort"][tv] > TV_FACTOR * ref["control_effort"][tv]:
+                return False
+            if rep["saturation_fraction"][rotor] > ref["saturation_fraction"][rotor] + SAT_EXTRA:
+                return False
+    return True
+
+
+def objective(reports: Sequence[dict], reference: Sequence[dict] | None = None) -> float:
     """The score of a point from its paper_sim1 and paper_sim2 reports (``hil simulate
-    --json`` with the windows of :data:`SCENARIOS` and ``failed``): the module's objective."""
+    --json`` with the windows of :data:`SCENARIOS` and ``failed``): the module's objective;
+    with ``reference`` (the paper's law's reports), infinity outside the actuator budget."""
     if any(r.get("failed") for r in reports):
+        return math.inf
+    if reference is not None and not within_budget(reports, reference):
         return math.inf
     total = 0.0
     for scen, win, metric, t_yaw, t_pitch in TARGETS:
@@ -181,17 +210,27 @@ def tune(kind: str, budget: int, seed: int, executor, configs_dir: Path,
         if progress is not None:
             progress(done[0], total)
 
+    total += 2
+    paper = [Candidate(-1, ("controller.kind=dobc",))]  # the actuator budget's reference
+    _evaluate(paper, executor, configs_dir, step, None)
+    reference = paper[0].reports
+    if paper[0].score == math.inf:
+        from hil.errors import RunError
+
+        raise RunError("the paper's law at its default gains fails a scenario: no actuator "
+                       "budget to tune against")
     cands = [Candidate(i, (f"controller.kind={kind}", *sets))
              for i, sets in enumerate(draw(kind, n_global, seed))]
-    _evaluate(cands, executor, configs_dir, step)
+    _evaluate(cands, executor, configs_dir, step, reference)
     best = min(cands, key=lambda c: (c.score, c.index))
     local = [Candidate(len(cands) + i, (f"controller.kind={kind}", *sets))
              for i, sets in enumerate(refine(kind, best.overrides[1:], budget // 2, seed))]
-    _evaluate(local, executor, configs_dir, step)
+    _evaluate(local, executor, configs_dir, step, reference)
     return sorted(cands + local, key=lambda c: (c.score, c.index))
 
 
-def _evaluate(cands: list[Candidate], executor, configs_dir: Path, step) -> None:
+def _evaluate(cands: list[Candidate], executor, configs_dir: Path, step,
+              reference: Sequence[dict] | None) -> None:
     """Run every candidate on both scenarios; fill in its reports and score."""
     from hil.build import load_config
     from hil.errors import ConfigError, UsageError
@@ -220,7 +259,7 @@ def _evaluate(cands: list[Candidate], executor, configs_dir: Path, step) -> None
         results.append(out)
     for c, r1, r2 in zip(cands, *results):
         c.reports = (r1, r2)
-        c.score = objective((r1, r2))
+        c.score = objective((r1, r2), reference)
 
 
 def render(kind: str, best: Candidate, default: Candidate, budget: int, seed: int,
@@ -233,7 +272,10 @@ def render(kind: str, best: Candidate, default: Candidate, budget: int, seed: in
              "# nominal plant. Objective (lower is better; every target met scores <= 6):",
              "#   sim1 max|e| [15,30)/1.0 deg + sim1 max|e| [50,60)/0.5 deg + sim2 RMSE "
              "[20,60)/(1.0 yaw, 1.5 pitch) deg,",
-             "#   summed over yaw and pitch; a failed run scores infinity.",
+             "#   summed over yaw and pitch; a failed run scores infinity, and so does a "
+             "command over the actuator budget",
+             f"#   (total variation <= {TV_FACTOR:g}x, saturation <= +{100 * SAT_EXTRA:g} "
+             "points of the paper's law at its gains, per rotor and scenario).",
              f"# Score of the defaults: {default.score:.4g}; of these gains: {best.score:.4g} "
              f"(point {best.index}).",
              "controller:", f"  kind: {kind}"]
