@@ -376,7 +376,7 @@ def plot_robustness(res: list[dict], path: Path) -> None:
 
     panels = [(r["scenario"], w) for r in res for w in range(len(r["windows"]))]
     panels = list(dict.fromkeys(panels))
-    fig, ax = plt.subplots(len(panels), 2, figsize=(12, 3.2 * len(panels)), squeeze=False)
+    fig, ax = plt.subplots(len(panels), 2, figsize=(12, 3.8 * len(panels)), squeeze=False)
     for row, (scen, w) in enumerate(panels):
         mine = [r for r in res if r["scenario"] == scen]
         for j, axis in enumerate(("yaw", "pitch")):
@@ -387,7 +387,8 @@ def plot_robustness(res: list[dict], path: Path) -> None:
                 data.append(np.asarray([v for v in vals if v is not None], dtype=float))
             a = ax[row, j]
             a.boxplot(data, whis=(5, 95), showfliers=True)
-            a.set_xticks(range(1, len(mine) + 1), [r["kind"] for r in mine], fontsize=8)
+            a.set_xticks(range(1, len(mine) + 1), [r["kind"] for r in mine], fontsize=8,
+                         rotation=25, ha="right")
             wd = mine[0]["windows"][w]
             a.set(title=f"{scen}: {axis} max|e| over [{wd['from_s']:g}, {wd['to_s']:g}) s",
                   ylabel="deg")
