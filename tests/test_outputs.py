@@ -136,8 +136,8 @@ def test_runs_started_in_the_same_second_get_files_of_their_own(tmp_path):
         assert rec.columns("/trms/sample")["tick"].size == 200
         import json
 
-        mus.add(json.loads(rec.metadata["config"]["resolved_json"])["controller"]["mu"])
-    assert mus == {10.0, 15.0, 20.0}
+        mus.add(tuple(json.loads(rec.metadata["config"]["resolved_json"])["controller"]["mu"]))
+    assert mus == {(10.0, 10.0), (15.0, 15.0), (20.0, 20.0)}  # mu: one gain per axis
 
 
 def test_recover_through_a_hard_link_is_refused_and_the_input_kept(tmp_path):
