@@ -7,6 +7,9 @@ simulation speed.
   20 000 ticks, each timed alone with ``perf_counter_ns``.
 - ``simulate_realtime_factor``: simulated seconds per wall-clock second for paper_sim1 (60 s
   at 1 kHz), median of 3 runs.
+- ``controller_kinds_step_us``: the same pipeline tick for every ``controller.kind`` (its tuned
+  gains, ``configs/tuned/``), each on its own recorded samples, measured in one run so the
+  kinds compare as ratios on a noisy machine.
 """
 
 from __future__ import annotations
@@ -21,8 +24,8 @@ from hil.pipeline import ControlPipeline
 from hil.simulate import simulate
 
 
-def controller_step_us() -> dict:
-    cfg = load_config("configs/paper_sim1.yaml", ["scenario.duration_s=20"])
+def controller_step_us(overrides: tuple[str, ...] = ()) -> dict:
+    cfg = load_config("configs/paper_sim1.yaml", ["scenario.duration_s=20", *overrides])
     samples = []
     simulate(cfg, on_tick=lambda k, pipe, counts, mv_eff, plant: samples.append((counts, mv_eff)))
     pipe = ControlPipeline(cfg)
@@ -47,7 +50,16 @@ def simulate_realtime_factor() -> float:
     return round(statistics.median(factors), 1)
 
 
+def controller_kinds_step_us() -> dict:
+    from hil.commands.compare import tuned_overrides
+    from hil.config.schema import KINDS
+
+    return {kind: controller_step_us((*tuned_overrides(kind), f"controller.kind={kind}"))
+            for kind in KINDS}
+
+
 BENCHMARKS = {
     "controller_step_us": controller_step_us,
+    "controller_kinds_step_us": controller_kinds_step_us,
     "simulate_realtime_factor": simulate_realtime_factor,
 }
