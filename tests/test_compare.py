@@ -174,3 +174,14 @@ def test_tuned_gains_are_a_layer_of_set_flags_applied_before_the_commands_own(tm
         sets = tuned_overrides(layer.stem)
         cfg = load_config(None, [*sets, f"controller.kind={layer.stem}"])
         assert sets and cfg["controller.kind"] == layer.stem
+
+
+def test_failed_runs_are_the_distributions_tail_never_nan():
+    import math
+
+    from hil.commands.compare import _distribution
+
+    d = _distribution([0.1, 0.2, math.inf, math.inf])
+    assert 0.2 <= d["p50"] <= math.inf and not math.isnan(d["p50"])
+    assert d["p95"] == math.inf and d["max"] == math.inf
+    assert _distribution([0.3] * 19 + [math.inf])["p50"] == pytest.approx(0.3)

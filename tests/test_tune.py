@@ -119,3 +119,42 @@ def test_a_point_over_the_actuator_budget_scores_infinity():
     bad = [good[0], {**_report(0.1), **rep(200.0, 0.1)}]
     assert math.isfinite(objective(good, ref)) and objective(bad, ref) == math.inf
     assert objective(bad) == objective(good)  # without a reference: the tracking terms alone
+
+
+def test_the_robust_term_is_each_metrics_95th_percentile_over_its_target():
+    import numpy as np
+
+    from hil.sweep.tune import robust_term
+
+    sim1 = [_report(v) for v in (0.1, 0.2, 0.3, 0.4, 2.0)]
+    sim2 = [_report(v) for v in (0.1, 0.1, 0.1, 0.1, 0.1)]
+    p = float(np.percentile([0.1, 0.2, 0.3, 0.4, 2.0], 95))
+    assert robust_term((sim1, sim2)) == pytest.approx(
+        2 * p / 1.0 + 2 * p / 0.5 + 0.1 / 1.0 + 0.1 / 1.5)
+    # One failed plant of five is inside the 95th percentile's reach: infinity.
+    sim1[0] = _report(0.1, "t = 3 s: diverged")
+    assert robust_term((sim1, sim2)) == math.inf
+
+
+def test_tuning_plants_are_the_first_feasible_ones_per_scenario(tmp_path):
+    from hil.config import configs_dir
+    from hil.sweep.tune import tuning_plants
+
+    plants = tmp_path / "plants.yaml"
+    plants.write_text("plants:\n  - {truth.main.a: 0.40, truth.main.b_pos: 0.05}\n"
+                      "  - {truth.tail.a: 0.30}\n  - {truth.f_h: 0.01}\n  - {truth.f_v: 0.006}\n")
+    got = tuning_plants(str(plants), 2, configs_dir())
+    assert got == [[("truth.tail.a=0.3",), ("truth.f_h=0.01",)]] * 2  # the weak main is not
+
+
+def test_a_robust_tuning_adds_the_plants_term_to_the_nominal_score(tmp_path):
+    plants = tmp_path / "plants.yaml"
+    plants.write_text("plants:\n  - {truth.tail.a: 0.10, truth.tail.b_pos: 0.13, "
+                      "truth.tail.b_neg: 0.13}\n")
+    code, out, err = cli("tune", "backstepping", "--budget", "1", "--seed", "2", "--jobs", "1",
+                         "--plants", str(plants), "--plants-n", "1", "--json", timeout_s=300)
+    assert code == 0, err
+    got = json.loads(out)
+    assert got["plants"] == [1, 1]
+    for r in got["ranking"]:
+        assert r["robust"] > 0 and r["score"] > r["robust"]

@@ -292,7 +292,9 @@ def _distribution(values: list[float]) -> dict:
     if not values:
         return {"p50": None, "p95": None, "max": None}
     a = np.asarray(values, dtype=float)
-    out = {f"p{q}": float(np.percentile(a, q)) for q in PERCENTILES}
+    with np.errstate(invalid="ignore"):  # interpolating between two failed runs: inf - inf
+        qs = np.percentile(a, PERCENTILES)
+    out = {f"p{q}": float(v) if not math.isnan(v) else math.inf for q, v in zip(PERCENTILES, qs)}
     out["max"] = float(a.max())
     return out
 

@@ -29,6 +29,13 @@ def add_parser(sub) -> None:
                    help="local worker processes (default: the CPUs this process may use)")
     p.add_argument("--dask", metavar="ADDRESS", default=None,
                    help="run the chunks on a Dask distributed scheduler (the cluster extra)")
+    p.add_argument("--plants", metavar="FILE", default=None,
+                   help="also run every point on true plants of FILE (configs/robustness/"
+                   "plants_30.yaml) and add their 95th percentiles to the score: a robust "
+                   "tuning")
+    p.add_argument("--plants-n", type=int, default=20, metavar="N",
+                   help="with --plants: the first N plants of FILE feasible for each scenario "
+                   "(default 20)")
     p.add_argument("--top", type=int, default=5, metavar="N", help="best points to print")
     p.add_argument("-o", "--output", metavar="FILE", default=None,
                    help="write the winner as a config layer (YAML), a new file")
@@ -40,7 +47,7 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     from hil.config import configs_dir
     from hil.sweep.executors import DaskCluster, LocalPool, available_cpus
-    from hil.sweep.tune import SPACES, render, tune
+    from hil.sweep.tune import SPACES, render, tune, tuning_plants
 
     if args.kind not in SPACES:
         raise UsageError(f"hil tune {args.kind}: expected one of {', '.join(SPACES)}")
@@ -48,6 +55,10 @@ def run(args) -> int:
         raise UsageError(f"--budget {args.budget}: expected 0 or more")
     if args.top < 1:
         raise UsageError(f"--top {args.top}: expected at least 1")
+    if args.plants_n < 1:
+        raise UsageError(f"--plants-n {args.plants_n}: expected at least 1")
+    plants = (tuning_plants(args.plants, args.plants_n, configs_dir())
+              if args.plants is not None else None)
     if args.output is not None:
         from pathlib import Path
 
@@ -67,7 +78,8 @@ def run(args) -> int:
                   file=sys.stderr, flush=True)
 
     try:
-        ranked = tune(args.kind, args.budget, args.seed, executor, configs_dir(), progress)
+        ranked = tune(args.kind, args.budget, args.seed, executor, configs_dir(), progress,
+                      plants)
     finally:
         executor.close()
     if sys.stderr.isatty():
@@ -76,17 +88,24 @@ def run(args) -> int:
     default = next(c for c in ranked if c.index == 0)
     best = ranked[0]
     command = shlex.join(["hil", "tune", args.kind, "--budget", str(args.budget), "--seed",
-                          str(args.seed)])
+                          str(args.seed), *(["--plants", args.plants, "--plants-n",
+                                             str(args.plants_n)] if plants else [])])
+    note = (f"Robust: every point also ran on the first {args.plants_n} plants of "
+            f"{args.plants} feasible for each scenario; the score adds each metric's 95th "
+            "percentile over them over its target." if plants else "")
     if args.output is not None:
         from hil.outputs import claim_output
 
         claim = claim_output(args.output, "-o", args.force)
-        claim.path.write_text(render(args.kind, best, default, args.budget, args.seed, command))
+        claim.path.write_text(render(args.kind, best, default, args.budget, args.seed, command,
+                                     note))
         print(f"hil tune: wrote {claim.path}", file=sys.stderr)
     if args.json:
         json.dump({"kind": args.kind, "budget": args.budget, "seed": args.seed, "wall_s": wall,
                    "default": {"score": default.score, "rank": ranked.index(default) + 1},
-                   "ranking": [{"point": c.index, "score": c.score, "overrides": c.overrides[1:],
+                   "plants": [len(p) for p in plants] if plants else None,
+                   "ranking": [{"point": c.index, "score": c.score, "robust": c.robust,
+                                "overrides": c.overrides[1:],
                                 "failed": [r.get("failed") for r in c.reports]}
                                for c in ranked[:args.top]]}, sys.stdout)
         print()

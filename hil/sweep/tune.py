@@ -35,7 +35,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 __all__ = ["SPACES", "TARGETS", "TV_FACTOR", "SAT_EXTRA", "Candidate", "objective",
-           "within_budget", "draw", "refine", "tune", "render"]
+           "within_budget", "robust_term", "tuning_plants", "draw", "refine", "tune", "render"]
 
 SPACES: dict[str, dict[str, tuple[float, float, int]]] = {
     # key (under controller.) -> (low, high, axes): 2 draws a yaw and a pitch value.
@@ -73,6 +73,10 @@ class Candidate:
     overrides: tuple[str, ...]
     reports: tuple[dict, dict] | None = None
     score: float = math.inf
+    plant_reports: tuple[list[dict], list[dict]] | None = None
+    """With ``--plants``: per scenario, the reports on each tuning plant."""
+    robust: float = 0.0
+    """With ``--plants``: the robustness part of :attr:`score` (:func:`robust_term`)."""
 
 
 TV_FACTOR = 2.0
@@ -111,6 +115,53 @@ def objective(reports: Sequence[dict], reference: Sequence[dict] | None = None) 
                 return math.inf
             total += v / target
     return total
+
+
+def robust_term(plant_reports: Sequence[Sequence[dict]]) -> float:
+    """The robustness part of a score: for each metric of :data:`TARGETS`, its 95th
+    percentile over the tuning plants (a failed run counts as infinity) over its target,
+    summed over yaw and pitch: a point that meets every target on 95 % of the plants adds at
+    most 6."""
+    import numpy as np
+
+    total = 0.0
+    for scen, win, metric, t_yaw, t_pitch in TARGETS:
+        reps = plant_reports[scen]
+        if not reps:
+            continue
+        for axis, target in (("yaw", t_yaw), ("pitch", t_pitch)):
+            vals = []
+            for r in reps:
+                v = None if r.get("failed") else r["windows"][win][axis][metric]
+                vals.append(math.inf if v is None or not math.isfinite(v) else v)
+            with np.errstate(invalid="ignore"):  # inf - inf between two failed plants
+                p95 = float(np.percentile(np.asarray(vals), 95))
+            if not math.isfinite(p95):
+                return math.inf
+            total += p95 / target
+    return total
+
+
+def tuning_plants(plants_path: str, n: int, configs_dir: Path) -> list[list[tuple[str, ...]]]:
+    """Per scenario of :data:`SCENARIOS`, the ``--set`` overrides of the first ``n`` plants of
+    ``plants_path`` (``hil.sweep.plants``) that are feasible for it (``hil.sweep.feasibility``):
+    a plant no controller can hold would only add the same infinity to every point."""
+    from hil.build import load_config
+    from hil.sweep.feasibility import feasible
+    from hil.sweep.plants import load_plants
+
+    plant_set = load_plants(plants_path)
+    out = []
+    for name, _ in SCENARIOS:
+        chosen = []
+        for plant in plant_set.plants:
+            sets = tuple(f"{k}={v}" for k, v in plant)
+            if feasible(load_config(configs_dir / name, list(sets)))[0]:
+                chosen.append(sets)
+                if len(chosen) == n:
+                    break
+        out.append(chosen)
+    return out
 
 
 def _fmt(v: float) -> str:
@@ -180,7 +231,8 @@ def refine(kind: str, center: Sequence[str], n: int, seed: int) -> list[tuple[st
 
 
 def tune(kind: str, budget: int, seed: int, executor, configs_dir: Path,
-         progress=None) -> list[Candidate]:
+         progress=None, plants: Sequence[Sequence[tuple[str, ...]]] | None = None
+         ) -> list[Candidate]:
     """Run every point of :func:`draw` on both scenarios; the candidates best first.
 
     Parameters
@@ -195,6 +247,9 @@ def tune(kind: str, budget: int, seed: int, executor, configs_dir: Path,
         Where paper_sim1.yaml and paper_sim2.yaml are.
     progress : callable, optional
         ``progress(done, total)`` after each chunk.
+    plants : sequence of two sequences of overrides, optional
+        Per scenario, the true plants (``truth.*`` overrides, :func:`tuning_plants`) every
+        point also runs on; its score then adds :func:`robust_term`.
 
     Raises
     ------
@@ -202,7 +257,8 @@ def tune(kind: str, budget: int, seed: int, executor, configs_dir: Path,
         A point whose config is refused (naming it), before anything runs.
     """
     n_global = budget - budget // 2
-    total = 2 * (budget + 1)
+    per_point = 2 + (sum(len(p) for p in plants) if plants else 0)
+    total = per_point * (budget + 1)
     done = [0]
 
     def step(n: int) -> None:
@@ -221,17 +277,18 @@ def tune(kind: str, budget: int, seed: int, executor, configs_dir: Path,
                        "budget to tune against")
     cands = [Candidate(i, (f"controller.kind={kind}", *sets))
              for i, sets in enumerate(draw(kind, n_global, seed))]
-    _evaluate(cands, executor, configs_dir, step, reference)
+    _evaluate(cands, executor, configs_dir, step, reference, plants)
     best = min(cands, key=lambda c: (c.score, c.index))
     local = [Candidate(len(cands) + i, (f"controller.kind={kind}", *sets))
              for i, sets in enumerate(refine(kind, best.overrides[1:], budget // 2, seed))]
-    _evaluate(local, executor, configs_dir, step, reference)
+    _evaluate(local, executor, configs_dir, step, reference, plants)
     return sorted(cands + local, key=lambda c: (c.score, c.index))
 
 
 def _evaluate(cands: list[Candidate], executor, configs_dir: Path, step,
-              reference: Sequence[dict] | None) -> None:
-    """Run every candidate on both scenarios; fill in its reports and score."""
+              reference: Sequence[dict] | None, plants=None) -> None:
+    """Run every candidate on both scenarios (and on each scenario's tuning ``plants``);
+    fill in its reports and score."""
     from hil.build import load_config
     from hil.errors import ConfigError, UsageError
     from hil.sweep.executors import plan
@@ -239,31 +296,39 @@ def _evaluate(cands: list[Candidate], executor, configs_dir: Path, step,
     if not cands:
         return
     per_scenario = []
-    for name, windows in SCENARIOS:
+    for s_i, (name, windows) in enumerate(SCENARIOS):
         path = configs_dir / name
         cfgs = []
+        truths = [()] + [tuple(p) for p in (plants[s_i] if plants else ())]
         for c in cands:
-            try:
-                cfgs.append(load_config(path, list(c.overrides)))
-            except ConfigError as exc:  # a draw the model refuses: the space is wrong
-                raise UsageError(f"point {c.index} ({' '.join(c.overrides)}): {exc}") from None
-        per_scenario.append((cfgs, windows))
-    results: list[list[dict | None]] = []
-    for cfgs, windows in per_scenario:
-        out: list[dict | None] = [None] * len(cfgs)
+            for truth in truths:
+                try:
+                    cfgs.append(load_config(path, [*c.overrides, *truth]))
+                except ConfigError as exc:  # a draw the model refuses: the space is wrong
+                    raise UsageError(f"point {c.index} ({' '.join(c.overrides)}): "
+                                     f"{exc}") from None
+        per_scenario.append((cfgs, windows, len(truths)))
+    results: list[list[list[dict]]] = []
+    for cfgs, windows, width in per_scenario:
+        out: list = [None] * len(cfgs)
         tasks = plan(cfgs, range(len(cfgs)), executor.workers)
         for idxs, reps in executor.run(cfgs, tasks, list(windows)):
             for i, rep in zip(idxs, reps):
                 out[i] = rep
             step(len(idxs))
-        results.append(out)
-    for c, r1, r2 in zip(cands, *results):
-        c.reports = (r1, r2)
-        c.score = objective((r1, r2), reference)
+        results.append([out[j * width:(j + 1) * width] for j in range(len(cands))])
+    for j, c in enumerate(cands):
+        r1, r2 = results[0][j], results[1][j]
+        c.reports = (r1[0], r2[0])
+        c.score = objective(c.reports, reference)
+        if plants:
+            c.plant_reports = (r1[1:], r2[1:])
+            c.robust = robust_term(c.plant_reports)
+            c.score += c.robust
 
 
 def render(kind: str, best: Candidate, default: Candidate, budget: int, seed: int,
-           command: str) -> str:
+           command: str, plants_note: str = "") -> str:
     """The winner as a config layer (YAML), with how it was found in its header."""
     lines = [f"# Tuned gains of controller.kind {kind}: hil tune (hil/sweep/tune.py).",
              f"# Written by: {command}",
@@ -276,6 +341,7 @@ def render(kind: str, best: Candidate, default: Candidate, budget: int, seed: in
              "command over the actuator budget",
              f"#   (total variation <= {TV_FACTOR:g}x, saturation <= +{100 * SAT_EXTRA:g} "
              "points of the paper's law at its gains, per rotor and scenario).",
+             *([f"# {plants_note}"] if plants_note else []),
              f"# Score of the defaults: {default.score:.4g}; of these gains: {best.score:.4g} "
              f"(point {best.index}).",
              "controller:", f"  kind: {kind}"]
