@@ -170,8 +170,11 @@ def test_tuned_gains_are_a_layer_of_set_flags_applied_before_the_commands_own(tm
     from hil.build import load_config
     from hil.config import configs_dir
 
-    for layer in sorted((configs_dir() / "tuned").glob("*.yaml")):
-        sets = tuned_overrides(layer.stem)
+    layers = [*sorted((configs_dir() / "tuned").glob("*.yaml")),
+              *sorted((configs_dir() / "tuned" / "robust").glob("*.yaml"))]
+    assert len(layers) == 6  # five kinds tuned, one robustly
+    for layer in layers:
+        sets = tuned_overrides(layer.stem, layer.parent)
         cfg = load_config(None, [*sets, f"controller.kind={layer.stem}"])
         assert sets and cfg["controller.kind"] == layer.stem
 
@@ -185,3 +188,13 @@ def test_failed_runs_are_the_distributions_tail_never_nan():
     assert 0.2 <= d["p50"] <= math.inf and not math.isnan(d["p50"])
     assert d["p95"] == math.inf and d["max"] == math.inf
     assert _distribution([0.3] * 19 + [math.inf])["p50"] == pytest.approx(0.3)
+
+
+def test_gains_robust_applies_the_robust_layer():
+    from hil.commands.compare import tuned_overrides
+    from hil.config import configs_dir
+
+    got = compare_json(SIM1, "--kinds", "dobc,pid", "--gains", "robust", *SHORT)["runs"]
+    robust = tuned_overrides("dobc", configs_dir() / "tuned" / "robust")
+    assert robust and got[0]["overrides"][:len(robust)] == robust
+    assert got[1]["overrides"] == ["scenario.duration_s=4", "controller.kind=pid"]  # none

@@ -40,10 +40,11 @@ def add_parser(sub) -> None:
     p.add_argument("--kinds", default=None, metavar="K1,K2,...",
                    help="controller kinds to compare (default: each config's own); one of "
                    "dobc, integral-backstepping, backstepping, pid, lqr")
-    p.add_argument("--gains", choices=("tuned", "defaults"), default="tuned",
+    p.add_argument("--gains", choices=("tuned", "robust", "defaults"), default="tuned",
                    help="tuned (default): each kind with its tuned gains of "
-                   "configs/tuned/KIND.yaml "
-                   "(hil tune), where there is one; defaults: the config's own gains")
+                   "configs/tuned/KIND.yaml (hil tune), where there is one; robust: those of "
+                   "configs/tuned/robust/KIND.yaml (hil tune --plants); defaults: the "
+                   "config's own gains")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config key in every run, after the tuned gains "
                    "(repeatable)")
@@ -82,6 +83,7 @@ def _plan(args) -> list[tuple[str | None, list[str], str]]:
     """``(config, overrides, label)`` of every run, every config validated first (a bad key
     is exit 2 before anything runs)."""
     from hil.build import load_config
+    from hil.config import configs_dir
 
     kinds = _kinds(args.kinds)
     configs = args.configs or [None]
@@ -89,7 +91,8 @@ def _plan(args) -> list[tuple[str | None, list[str], str]]:
     for config in configs:
         base = load_config(config, args.overrides)
         for kind in kinds or [base["controller.kind"]]:
-            tuned = tuned_overrides(kind) if args.gains == "tuned" else []
+            tuned = ([] if args.gains == "defaults" else tuned_overrides(
+                kind, configs_dir() / "tuned" / ("robust" if args.gains == "robust" else "")))
             overrides = [*tuned, *args.overrides, f"controller.kind={kind}"]
             load_config(config, overrides)  # the kind's own checks (the LQR's design)
             runs.append((config, overrides, kind))
