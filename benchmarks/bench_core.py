@@ -51,8 +51,8 @@ def simulate_realtime_factor() -> float:
 
 
 def controller_kinds_step_us() -> dict:
-    from hil.commands.compare import tuned_overrides
     from hil.config.schema import KINDS
+    from hil.sweep.tune import tuned_overrides
 
     return {kind: controller_step_us((*tuned_overrides(kind), f"controller.kind={kind}"))
             for kind in KINDS}

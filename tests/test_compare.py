@@ -20,7 +20,7 @@ def compare_json(*args: str) -> dict:
 def test_each_row_is_what_hil_simulate_reports_for_its_kind():
     got = compare_json(SIM1, "--kinds", "dobc,backstepping,integral-backstepping", *SHORT)
     assert [r["kind"] for r in got["runs"]] == ["dobc", "backstepping", "integral-backstepping"]
-    from hil.commands.compare import tuned_overrides
+    from hil.sweep.tune import tuned_overrides
 
     for r in got["runs"]:
         # The row's flags: the kind's tuned layer (configs/tuned/), the command's --set, the kind.
@@ -159,7 +159,7 @@ def test_plants_need_a_window_and_a_good_file(tmp_path):
 
 
 def test_tuned_gains_are_a_layer_of_set_flags_applied_before_the_commands_own(tmp_path):
-    from hil.commands.compare import tuned_overrides
+    from hil.sweep.tune import tuned_overrides
 
     (tmp_path / "pid.yaml").write_text("# hil tune pid ...\ncontroller:\n  kind: pid\n  pid:\n"
                                        "    kp: [1.5, 9.25]\n    feedforward: true\n")
@@ -191,8 +191,8 @@ def test_failed_runs_are_the_distributions_tail_never_nan():
 
 
 def test_gains_robust_applies_the_robust_layer():
-    from hil.commands.compare import tuned_overrides
     from hil.config import configs_dir
+    from hil.sweep.tune import tuned_overrides
 
     got = compare_json(SIM1, "--kinds", "dobc,pid", "--gains", "robust", *SHORT)["runs"]
     robust = tuned_overrides("dobc", configs_dir() / "tuned" / "robust")

@@ -335,18 +335,10 @@ class LqrController(Baseline):
         self.design = d = design(params, weights, sample_time_s)
         self.K = tuple(tuple(float(v) for v in row) for row in d.K)
         self.hold = hold_voltage(params)
-        self._ff_at: float | None = None  # the pitch reference of the cached hold (a memo)
-        self._ff = 0.0
 
     def initial_state(self) -> LqrState:
         """A fresh state: the integrals at 0."""
         return LqrState()
-
-    def _trim(self, pitch_d: float) -> float:
-        if pitch_d != self._ff_at:  # a constant reference inverts the map once
-            self._ff = self.hold(pitch_d)
-            self._ff_at = pitch_d
-        return self._ff
 
     def output(self, st: LqrState, t: float, x, xd, xd_dot, u_applied) -> list[float]:
         """This tick's saturated input ``[u_tail, u_main]`` (V) without the state advance
@@ -356,7 +348,7 @@ class LqrController(Baseline):
         (k00, k01, k02, k03, k04, k05, k06, k07), (k10, k11, k12, k13, k14, k15, k16, k17) = \
             self.K
         lim = self.limit
-        trim = self._trim(xd[1])
+        trim = self.hold(xd[1])
         e0 = xd[0] - x[0]
         e1 = xd[1] - x[1]
         r0 = xd_dot[0] - x[2]

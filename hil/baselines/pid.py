@@ -133,13 +133,20 @@ def _inverse(r: RotorMap, limit: float):
 def hold_voltage(p: TrmsParams):
     """``pitch -> u``: the main-rotor voltage (V) whose steady thrust holds ``pitch`` (rad)
     against gravity on the nominal model (:func:`hold_thrust`, the thrust map inverted on
-    ``±p.input_limit_v``; at the limit when the hold is out of reach)."""
+    ``±p.input_limit_v``; at the limit when the hold is out of reach).
+
+    It remembers its last argument and result (a memo of a pure function, not controller
+    state): a constant reference inverts the map once, not every tick."""
     inverse = _inverse(p.main, p.input_limit_v)
     g, C, A_B, lm = p.g, p.C, p.A - p.B, p.l_m
     sin, cos = math.sin, math.cos
+    last = [math.nan, 0.0]
 
     def voltage(pitch: float) -> float:
-        return inverse(g * (C * sin(pitch) - A_B * cos(pitch)) / lm)
+        if pitch != last[0]:
+            last[1] = inverse(g * (C * sin(pitch) - A_B * cos(pitch)) / lm)
+            last[0] = pitch
+        return last[1]
 
     return voltage
 
@@ -298,20 +305,13 @@ class PidController(Baseline):
         self._ti = tuple(Ts * ki for ki in gains.ki)
         self._bt = tuple(1.0 - math.exp(-Ts / tt) if ki > 0.0 else 0.0
                          for tt, ki in zip(gains.tracking_s, gains.ki))
-        self._ff_at: float | None = None  # the pitch reference of the cached feed-forward
-        self._ff = 0.0
 
     def initial_state(self) -> PidState:
         """A fresh state: integral terms 0, the rate filters set by the first tick."""
         return PidState()
 
     def _feedforward(self, pitch_d: float) -> float:
-        if not self.feedforward:
-            return 0.0
-        if pitch_d != self._ff_at:  # a constant reference inverts the map once
-            self._ff = self.hold(pitch_d)
-            self._ff_at = pitch_d
-        return self._ff
+        return self.hold(pitch_d) if self.feedforward else 0.0
 
     def output(self, st: PidState, t: float, x, xd, xd_dot, u_applied) -> list[float]:
         """This tick's saturated input ``[u_tail, u_main]`` (V) without the state advance

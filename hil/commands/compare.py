@@ -84,6 +84,7 @@ def _plan(args) -> list[tuple[str | None, list[str], str]]:
     is exit 2 before anything runs)."""
     from hil.build import load_config
     from hil.config import configs_dir
+    from hil.sweep.tune import tuned_overrides
 
     kinds = _kinds(args.kinds)
     configs = args.configs or [None]
@@ -97,31 +98,6 @@ def _plan(args) -> list[tuple[str | None, list[str], str]]:
             load_config(config, overrides)  # the kind's own checks (the LQR's design)
             runs.append((config, overrides, kind))
     return runs
-
-
-def tuned_overrides(kind: str, folder: Path | None = None) -> list[str]:
-    """The ``--set`` strings of ``configs/tuned/KIND.yaml`` (a config layer ``hil tune -o``
-    writes: its ``controller`` keys other than ``kind``), or ``[]`` when there is none."""
-    import yaml
-
-    from hil.config import configs_dir
-
-    path = (folder or configs_dir() / "tuned") / f"{kind}.yaml"
-    if not path.is_file():
-        return []
-    layer = yaml.safe_load(path.read_text()) or {}
-    out = []
-
-    def walk(node: dict, prefix: str) -> None:
-        for k, v in node.items():
-            if isinstance(v, dict):
-                walk(v, f"{prefix}{k}.")
-            elif f"{prefix}{k}" != "controller.kind":
-                text = "[" + ", ".join(map(repr, v)) + "]" if isinstance(v, list) else repr(v)
-                out.append(f"{prefix}{k}={text}")
-
-    walk(layer, "")
-    return out
 
 
 def run_one(config: str | None, overrides: list[str], windows: list[tuple[float, float]],
@@ -260,7 +236,7 @@ def _run_robustness(args, runs, windows) -> int:
 
         require_matplotlib()
         check_output_path(Path(args.plot), "--plot", args.force)
-    pool = LocalPool(_workers(args.jobs, 1 << 30))
+    pool = LocalPool(_workers(args.jobs))
     try:
         res = robustness(runs, windows, args.plants, pool)
     finally:
@@ -277,12 +253,15 @@ def _run_robustness(args, runs, windows) -> int:
     return 0
 
 
-def _workers(jobs: int | None, n: int) -> int:
+def _workers(jobs: int | None, n: int | None = None) -> int:
+    """Worker processes: ``--jobs`` (at least 1) or the CPUs this process may use, and no more
+    than ``n`` runs need."""
     from hil.sweep.executors import available_cpus
 
     if jobs is not None and jobs < 1:
         raise UsageError(f"--jobs {jobs}: expected at least 1")
-    return max(1, min(n, jobs or available_cpus()))
+    want = jobs or available_cpus()
+    return max(1, want if n is None else min(n, want))
 
 
 PERCENTILES = (50, 95)

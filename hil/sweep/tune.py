@@ -35,7 +35,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 __all__ = ["SPACES", "TARGETS", "TV_FACTOR", "SAT_EXTRA", "Candidate", "objective",
-           "within_budget", "robust_term", "tuning_plants", "draw", "refine", "tune", "render"]
+           "within_budget", "robust_term", "tuning_plants", "draw", "refine", "tune", "render",
+           "tuned_overrides"]
 
 SPACES: dict[str, dict[str, tuple[float, float, int]]] = {
     # key (under controller.) -> (low, high, axes): 2 draws a yaw and a pitch value.
@@ -358,3 +359,29 @@ def render(kind: str, best: Candidate, default: Candidate, budget: int, seed: in
         lines.append(f"  {section}:")
         lines += entries
     return "\n".join(lines) + "\n"
+
+
+def tuned_overrides(kind: str, folder: Path | None = None) -> list[str]:
+    """The ``--set`` strings of ``configs/tuned/KIND.yaml`` (or of ``folder/KIND.yaml``): the
+    config layer :func:`render` writes, its ``controller`` keys other than ``kind``; ``[]``
+    when there is none. ``hil compare --gains tuned|robust`` applies them."""
+    import yaml
+
+    from hil.config import configs_dir
+
+    path = (folder or configs_dir() / "tuned") / f"{kind}.yaml"
+    if not path.is_file():
+        return []
+    layer = yaml.safe_load(path.read_text()) or {}
+    out = []
+
+    def walk(node: dict, prefix: str) -> None:
+        for k, v in node.items():
+            if isinstance(v, dict):
+                walk(v, f"{prefix}{k}.")
+            elif f"{prefix}{k}" != "controller.kind":
+                text = "[" + ", ".join(map(repr, v)) + "]" if isinstance(v, list) else repr(v)
+                out.append(f"{prefix}{k}={text}")
+
+    walk(layer, "")
+    return out
