@@ -23,7 +23,7 @@ from hil.dobc import gain_problems
 from hil.errors import ConfigError
 from hil.estimator import TrmsEstimator
 from hil.plant import NO_DISTURBANCE, RotorMap, TrmsParams, make_rhs
-from hil.references import AxisSine, Constant, Sinusoid, Steps
+from hil.references import AxisChirp, AxisSine, Chirp, Constant, Sinusoid, Steps
 from hil.rig import RigMap
 from hil.sensors import SensorModel
 from hil.trms_control import TrmsGains, build_trms_controller, nominal_beam_accel, trms_steps
@@ -317,6 +317,10 @@ def reference(cfg: Config):
         return Constant(math.radians(r["yaw_deg"]), math.radians(r["pitch_deg"]))
     if r["kind"] == "steps":
         return Steps(tuple((t, math.radians(y), math.radians(p)) for t, y, p in r["points"]))
+    if r["kind"] == "chirp":
+        return Chirp(*(AxisChirp(math.radians(r[a]["amplitude_deg"]),
+                                 math.radians(r[a]["offset_deg"]), r[a]["f0_hz"], r[a]["f1_hz"],
+                                 r[a]["start_s"], r[a]["duration_s"]) for a in ("yaw", "pitch")))
     return Sinusoid(*(AxisSine(r[a]["amplitude_rad"], r[a]["period_s"], r[a]["offset_rad"],
                                r[a]["phase_rad"]) for a in ("yaw", "pitch")))
 

@@ -42,7 +42,7 @@ from hil.batch.monitor import MonitorArrays
 from hil.batch.sensors import HostRigArrays, NoiseStreams, Quantiser, SensorArrays
 from hil.config import Config
 from hil.config.schema import BACKSTEPPING_KINDS
-from hil.references import Sinusoid
+from hil.references import TWO_PI, Chirp, Sinusoid
 from hil.safety import SafetyLimits
 from hil.sim_device import TrmsPlantPort
 from hil.trms_control import trms_steps
@@ -57,7 +57,8 @@ def batch_key(cfg: Config) -> tuple:
     The key holds the tick count and rate, the RK4 substeps, ideal sensors, whether there is
     tacho noise, the controller's switches (observer, integrator, observer input, saturation
     compensation), the estimator's model and dead band on/off (without ideal sensors), the
-    monitor's decimation (or off), whether the reference is a sinusoid, and the kinds of the
+    monitor's decimation (or off), the reference's code path (piecewise: constant or steps;
+    sinusoid; chirp), and the kinds of the
     nominal and the true rotor maps (with a polynomial's length). Disturbance events and the
     reference's values are per point.
 
@@ -90,10 +91,15 @@ def batch_key(cfg: Config) -> tuple:
            if c["kind"] in BACKSTEPPING_KINDS else ())),
         ("estimator", None if ideal else (e["model"], e["deadband_counts"] > 0.0)),
         ("monitor", int(m["decimation"]) if m["enabled"] and not ideal else None),
-        ("sinusoid_reference", cfg["scenario.reference.kind"] == "sinusoid"),
+        ("reference", _REFERENCE_PATH.get(cfg["scenario.reference.kind"], "piecewise")),
         ("rotors", rotors(build.plant_params(cfg, check=False)),
          rotors(build.truth_params(cfg, check=False))),
     )
+
+
+_REFERENCE_PATH = {"sinusoid": "sinusoid", "chirp": "chirp"}
+"""The ``scenario.reference.kind`` values with a vectorised path of their own; the others
+(constant, steps) change only at known instants (``_Piecewise``)."""
 
 
 BATCH_KINDS = ("dobc", "integral-backstepping", "backstepping", "pid", "lqr")
@@ -215,6 +221,56 @@ class _Sines(PerPoint):
         np.multiply(self.AW, S, v[2:4])      # (amplitude w) cos
 
 
+class _Chirps(PerPoint):
+    """Chirp references (``hil.references.AxisChirp.at``) of every point, vectorised: the
+    scalar arithmetic operation for operation, so the values are its bits."""
+
+    def __init__(self, refs: Sequence[Chirp]):
+        self.n = n = len(refs)
+        axes = [(r.yaw, r.pitch) for r in refs]
+
+        def rows(f: Callable) -> np.ndarray:
+            return pair(*([f(a[j]) for a in axes] for j in (0, 1)))
+
+        self.START = rows(lambda c: c.start_s)
+        self.T = rows(lambda c: c.duration_s)
+        self.F0 = rows(lambda c: c.f0_hz)
+        self.K = rows(lambda c: c.slope_hz_s)
+        self.HK = rows(lambda c: 0.5 * c.slope_hz_s)
+        self.OFF = rows(lambda c: c.offset)
+        self.AMP = rows(lambda c: c.amplitude)
+        self.AW = rows(lambda c: c.amplitude * TWO_PI)
+        self.value = np.zeros((4, n))
+        self.TAU = np.zeros((2, n))
+        self.PH = np.zeros((2, n))
+        self.S = np.zeros((2, n))
+        self.IN = np.zeros((2, n), dtype=bool)
+        self.OUT = np.zeros((2, n), dtype=bool)
+
+    def at(self, t: float) -> None:
+        TAU, PH, S, v = self.TAU, self.PH, self.S, self.value
+        np.subtract(t, self.START, TAU)      # tau = t - start
+        np.greater_equal(TAU, 0.0, self.IN)
+        np.less(TAU, self.T, self.OUT)
+        np.logical_and(self.IN, self.OUT, self.IN)   # 0 <= tau < T
+        np.logical_not(self.IN, self.OUT)
+        np.maximum(TAU, 0.0, TAU)
+        np.minimum(TAU, self.T, TAU)         # min(max(tau, 0), T)
+        np.multiply(self.HK, TAU, S)
+        np.add(self.F0, S, S)                # f0 + (k / 2) tau
+        np.multiply(TAU, TWO_PI, PH)
+        np.multiply(PH, S, PH)               # phase = (2 pi tau) (f0 + (k / 2) tau)
+        np.sin(PH, S)
+        np.multiply(self.AMP, S, S)
+        np.add(self.OFF, S, v[0:2])          # offset + amplitude sin
+        np.multiply(self.K, TAU, S)
+        np.add(self.F0, S, S)                # f = f0 + k tau
+        np.multiply(self.AW, S, S)           # (amplitude 2 pi) f
+        np.cos(PH, PH)
+        np.multiply(S, PH, v[2:4])           # ... cos(phase)
+        np.copyto(v[2:4], 0.0, where=self.OUT)   # outside the window: 0
+
+
 class _Loop(PerPoint):
     """The loop's own per-point arrays: state, counts, sample, commands, limits."""
 
@@ -280,6 +336,8 @@ class _Batch:
         refs = [build.reference(c) for c in cfgs]
         if isinstance(refs[0], Sinusoid):
             self.ref = _Sines(refs)
+        elif isinstance(refs[0], Chirp):
+            self.ref = _Chirps(refs)
         else:
             self.ref = _Piecewise([r.at for r in refs],
                                   [s[0] for r in refs for s in getattr(r, "points", ())], 4)

@@ -181,6 +181,22 @@ SCHEMA: dict = {
                        "phase_rad": Number(0.0, f"{axis} phase (rad)")}
                 for axis in ("yaw", "pitch")
             },
+            "chirp": {
+                axis: {"amplitude_deg": Number(0.0, f"{axis} amplitude (deg)"),
+                       "offset_deg": Number(0.0, f"{axis} offset (deg): the value before the "
+                                            "window"),
+                       "f0_hz": Number(0.02, f"{axis} frequency at the window's start (Hz)",
+                                       lo=0, hi=10),
+                       "f1_hz": Number(0.2, f"{axis} frequency at the window's end (Hz), "
+                                       "reached linearly", lo=0, hi=10),
+                       "start_s": Number(0.0, f"{axis} window start (s): offset before it",
+                                         lo=0),
+                       "duration_s": Number(60.0, f"{axis} window length (s); after it the "
+                                            "end value holds (it is the offset when "
+                                            "duration_s (f0_hz + f1_hz) is a whole number)",
+                                            lo=0, lo_open=True)}
+                for axis in ("yaw", "pitch")
+            },
         }, "constant"),
         "disturbances": ListOf("disturbance events, each switched on at from_s", {
             "loss_of_effectiveness": {
