@@ -30,6 +30,7 @@ COMMAND_MODULES = {
     "hil.commands.sweep": ("sweep",),
     "hil.commands.compare": ("compare",),
     "hil.commands.tune": ("tune",),
+    "hil.commands.identify": ("identify",),
 }
 """Command modules and the sub-commands each adds (a test checks the names)."""
 
