@@ -254,8 +254,8 @@ class _Chirps(PerPoint):
         np.less(TAU, self.T, self.OUT)
         np.logical_and(self.IN, self.OUT, self.IN)   # 0 <= tau < T
         np.logical_not(self.IN, self.OUT)
-        np.maximum(TAU, 0.0, TAU)
-        np.minimum(TAU, self.T, TAU)         # min(max(tau, 0), T)
+        np.maximum(TAU, 0.0, out=TAU)
+        np.minimum(TAU, self.T, out=TAU)     # min(max(tau, 0), T)
         np.multiply(self.HK, TAU, S)
         np.add(self.F0, S, S)                # f0 + (k / 2) tau
         np.multiply(TAU, TWO_PI, PH)
