@@ -33,7 +33,7 @@ import numpy as np
 from hil.config import Config
 from hil.disturbances import LossOfEffectiveness
 from hil.plant import RotorMap, TrmsParams
-from hil.references import Constant, Sinusoid, Steps
+from hil.references import Chirp, Constant, Sinusoid, Steps
 
 __all__ = ["VOLTAGE_FRACTION", "Need", "thrust_range", "needs", "feasible"]
 
@@ -117,13 +117,22 @@ def thrust_range(rotor: RotorMap, u_max: float) -> tuple[float, float]:
 def _pitch_candidates(ref, t0: float, t1: float, p: TrmsParams) -> list[float]:
     """The reference pitches in ``[t0, t1)`` at which the gravity torque is extreme: every
     value of a constant or of steps; a sinusoid's ends, its peaks inside the stretch and the
-    gravity torque's own extremes inside the interval it sweeps."""
+    gravity torque's own extremes inside the interval it sweeps; a chirp's ends, and its
+    whole range where the stretch meets its sweep."""
     if isinstance(ref, Constant):
         return [ref.pitch]
     if isinstance(ref, Steps):
         out = [ref.at(t0)[1]]
         out += [pitch for t, _, pitch in ref.points if t0 < t < t1]
         return out
+    if isinstance(ref, Chirp):
+        # Its value at the stretch's ends, and anywhere in offset ± amplitude where the
+        # stretch overlaps the sweep (the sweep's peaks are not worth locating exactly).
+        c = ref.pitch
+        values = [c.at(t0)[0], c.at(t1)[0]]
+        if c.amplitude != 0.0 and t0 < c.start_s + c.duration_s and t1 > c.start_s:
+            values += [c.offset - abs(c.amplitude), c.offset + abs(c.amplitude)]
+        return _with_gravity_extremes(values, p)
     if not isinstance(ref, Sinusoid):  # pragma: no cover - a new reference kind
         raise TypeError(f"no feasibility rule for the reference {type(ref).__name__}")
     s = ref.pitch
@@ -136,6 +145,11 @@ def _pitch_candidates(ref, t0: float, t1: float, p: TrmsParams) -> list[float]:
     while math.pi / 2 + k * math.pi <= th1:                # the peaks inside the stretch
         values.append(s.offset + s.amplitude * (1.0 if k % 2 == 0 else -1.0))
         k += 1
+    return _with_gravity_extremes(values, p)
+
+
+def _with_gravity_extremes(values: list[float], p: TrmsParams) -> list[float]:
+    """``values`` and the pitches between their extremes where the gravity torque is."""
     lo, hi = min(values), max(values)
     # d/dα of (A - B) cos α - C sin α vanishes where tan α = -C / (A - B)
     a0 = math.atan2(-p.C, p.A - p.B)
