@@ -10,6 +10,9 @@ and the held-out simulation error of the fit against that of the true parameters
 (tests/test_determinism.py), so an in-process trial stands for a dry run.
 
     python -m benchmarks identify_recovery     # 10 seeds
+
+A harness, not part of the package: it records through the command line (``hil simulate``),
+as a lab would. tests/test_identify.py runs one trial; benchmarks/bench_identify.py ten.
 """
 
 from __future__ import annotations
