@@ -56,6 +56,8 @@ def add_parser(sub) -> None:
                    "(default %(default)s s)")
     p.add_argument("--step", type=int, default=d.step, metavar="TICKS",
                    help="compare every TICKS-th tick (default %(default)s)")
+    p.add_argument("--max-evaluations", type=int, default=d.max_evaluations, metavar="N",
+                   help="give up after N evaluations of the residuals (default %(default)s)")
     p.add_argument("--max-ci", type=float, default=100 * d.max_relative_ci, metavar="PCT",
                    help="a parameter whose 95 %% interval is wider than PCT %% of its value "
                    "is not determined (default %(default)g)")
@@ -72,10 +74,13 @@ def _options(args):
     if args.holdout < 0 or args.holdout == 1:
         raise UsageError(f"--holdout {args.holdout}: expected 0 (none) or N >= 2 (every Nth "
                          "segment held out)")
+    if args.max_evaluations < 1:
+        raise UsageError(f"--max-evaluations {args.max_evaluations}: expected at least 1")
     if not (math.isfinite(args.max_ci) and 0.0 < args.max_ci):
         raise UsageError(f"--max-ci {args.max_ci:g}: expected a percentage > 0")
     return FitOptions(segment_s=args.segment_s, step=args.step, holdout_every=args.holdout,
-                      max_relative_ci=args.max_ci / 100.0)
+                      max_relative_ci=args.max_ci / 100.0,
+                      max_evaluations=args.max_evaluations)
 
 
 def identify(recordings, validate_with=(), fit="", opts=None, progress=None):
@@ -214,7 +219,8 @@ def _command(args) -> str:
     for v in args.validate:
         words += ["--validate", v]
     words += ["--holdout", str(args.holdout), "--segment-s", f"{args.segment_s:g}",
-              "--step", str(args.step), "--max-ci", f"{args.max_ci:g}"]
+              "--step", str(args.step), "--max-ci", f"{args.max_ci:g}",
+              "--max-evaluations", str(args.max_evaluations)]
     return " ".join(shlex.quote(w) for w in words)
 
 
