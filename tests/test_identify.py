@@ -184,6 +184,26 @@ def test_the_text_report_names_what_is_not_determined(capsys, hold_run):
     assert "no held-out data" in out
 
 
+def test_parameters_only_a_combination_of_which_shows_are_said_and_one_is_held(capsys,
+                                                                              rotors_run):
+    """The yaw axis has no gravity: with the main rotor's inertia (whose reaction and
+    gyroscopic torques anchor it) fitted too, the yaw inertia and the tail map scale together."""
+    keys = "tail.a,tail.b_pos,tail.b_neg,f_h,yaw_inertia_scale,main.inertia_kg_m2"
+    code, out, err = cli(capsys, "identify", rotors_run, "--fit", keys, "--json")
+    assert code == 0, err
+    res = json.loads(out)
+    assert res["groups"], res
+    group = set(res["groups"][0])
+    assert len(group) >= 2 and group <= set(keys.split(",")), group
+    held = [p for p in res["parameters"] if p["status"] != "fitted"]
+    assert len(held) == 1 and held[0]["key"] in group and held[0]["value"] is None
+    assert "only a combination" in held[0]["reason"]
+    # The others are then found relative to the held one: here the rig is the preset.
+    for p in res["parameters"]:
+        if p["status"] == "fitted":
+            assert abs(p["value"] / p["start"] - 1.0) < 0.05, p
+
+
 def test_a_recording_is_used_up_to_its_first_scripted_disturbance(tmp_path, capsys):
     path = simulate(capsys, tmp_path / "sim1.mcap", CONFIGS / "paper_sim1.yaml",
                     "scenario.duration_s=32")

@@ -323,33 +323,43 @@ def fit(experiments: Sequence[Experiment], keys: Sequence[FitKey], start: TrmsPa
         d = np.sqrt(np.clip(np.diag(H), 1e-300, None))
         R = H / np.outer(d, d)
         w, V = np.linalg.eigh(R)
-        groups = []
-        weak: set[int] = set()
-        for j in np.nonzero(w < _NULL_RATIO * w.max())[0]:
-            members = [i for i in np.nonzero(np.abs(V[:, j]) > 0.2)[0]]
-            weak.update(members)
-            groups.append([active[i].key for i in members])
+        null = np.nonzero(w < _NULL_RATIO * w.max())[0]
         corr = cov / np.outer(np.sqrt(np.diag(cov)) + 1e-300, np.sqrt(np.diag(cov)) + 1e-300)
         correlations = [(active[i].key, active[j].key, float(corr[i, j]))
                         for i in range(len(active)) for j in range(i + 1, len(active))
                         if abs(corr[i, j]) > 0.95]
-        undetermined = []
         for i, k in enumerate(active):
             res = results[k.key]
             res.value, res.ci95 = float(values[i]), float(_Z95 * sd[i])
-            rel = res.ci95 / max(abs(res.value), 1e-300)
-            if i in weak:
-                res.status, res.reason = "not determined", "only a combination with " + \
-                    ", ".join(active[m].key for m in range(len(active))
-                              if m in weak and m != i) + " shows in the data"
-                undetermined.append(k)
-            elif not rel <= opts.max_relative_ci:
-                res.status, res.reason = "not determined", (
-                    f"its 95 % interval is ±{100 * rel:.1f} % of the value (above "
-                    f"{100 * opts.max_relative_ci:g} %)")
-                undetermined.append(k)
-            else:
-                res.status, res.reason = "fitted", ""
+            res.status, res.reason = "fitted", ""
+        undetermined = []
+        if len(null):
+            # A direction the data does not see: its members scale together. Hold one (the
+            # largest part of it) at its starting value; the others are then found relative
+            # to it in the next round. The intervals mean nothing until then.
+            for j in null:
+                v = np.abs(V[:, j])
+                members = [i for i in np.nonzero(v >= 0.3 * v.max())[0]]
+                hold = max((i for i in members if active[i] not in undetermined),
+                           key=lambda i: v[i], default=None)
+                if hold is None:
+                    continue
+                groups.append([active[i].key for i in members])
+                res = results[active[hold].key]
+                res.status = "not determined"
+                res.reason = ("only a combination with " + ", ".join(
+                    active[i].key for i in members if i != hold) + " shows in the data: held "
+                    "at its starting value, the others found relative to it")
+                undetermined.append(active[hold])
+        else:
+            for k in active:
+                res = results[k.key]
+                rel = res.ci95 / max(abs(res.value), 1e-300)
+                if not rel <= opts.max_relative_ci:
+                    res.status, res.reason = "not determined", (
+                        f"its 95 % interval is ±{100 * rel:.1f} % of the value (above "
+                        f"{100 * opts.max_relative_ci:g} %)")
+                    undetermined.append(k)
         params = prob.params(sol.x)
         if not undetermined:
             break

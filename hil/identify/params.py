@@ -18,18 +18,18 @@ __all__ = ["DEFAULT_FIT", "HELD", "FitKey", "fit_keys", "fittable_keys", "get", 
 
 DEFAULT_FIT = ("tail.a", "tail.b_pos", "tail.b_neg", "main.a", "main.b_pos", "main.b_neg",
                "tail.time_constant_s", "main.time_constant_s", "tail.speed_full_scale_rad_s",
-               "main.speed_full_scale_rad_s", "f_h", "f_v", "pitch_inertia_scale", "m_cb")
+               "main.speed_full_scale_rad_s", "f_h", "f_v", "yaw_inertia_scale",
+               "pitch_inertia_scale", "tail.inertia_kg_m2", "m_cb")
 """Fitted by default: every rotor-map coefficient, the rotor lags and speed maps, both
-frictions, the pitch inertia and the counterweight mass (it sets the rest pitch)."""
+frictions, both beam inertias, the tail rotor's inertia (its reaction torque on the pitch) and
+the counterweight mass (it sets the rest pitch)."""
 
 HELD = {
-    "yaw_inertia_scale": "the yaw axis has no gravity to weigh against: the yaw inertia, the "
-                         "tail thrust map and f_h scale together (only their ratios show), so "
-                         "it stays the preset's and the tail map is found relative to it",
-    "tail.inertia_kg_m2": "the rotors' inertias act only through the small reaction and "
-                          "gyroscopic torques",
-    "main.inertia_kg_m2": "the rotors' inertias act only through the small reaction and "
-                          "gyroscopic torques",
+    "main.inertia_kg_m2": "the yaw axis has no gravity to weigh against: the yaw inertia, the "
+                          "tail map and f_h scale together, and only the main rotor's reaction "
+                          "and gyroscopic torques (known through this inertia) tell their "
+                          "scale; held, it anchors the yaw axis (fitted with the yaw inertia, "
+                          "the fit says they cannot be told apart)",
 }
 """Numeric plant keys :data:`DEFAULT_FIT` leaves out on purpose, and why; the geometry and
 the other masses are the rig's drawing, measured with a ruler and a scale."""
