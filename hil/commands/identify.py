@@ -31,7 +31,7 @@ def add_parser(sub) -> None:
         description="Fit plant parameters to RECORDINGs (hil run / dry-run / simulate of the "
         "configs/identify_*.yaml experiments, or any run) by output error: the model, "
         "simulated segment by segment with the applied inputs, against the recorded angles "
-        "and tachos. Prints each parameter with its 95 %% interval and which ones the data "
+        "and tachos. Prints each parameter with its 95 % interval and which ones the data "
         "cannot determine, the error on held-out segments, and writes a preset (-o). Needs "
         "scipy: pip install 'trms-hil[identify]'. Exit 0 fitted, 1 the fit failed (did not "
         "converge, a map not monotone, nothing determined), 2 bad input.")
