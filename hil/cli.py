@@ -31,6 +31,7 @@ COMMAND_MODULES = {
     "hil.commands.compare": ("compare",),
     "hil.commands.tune": ("tune",),
     "hil.commands.identify": ("identify",),
+    "hil.commands.view": ("view",),
 }
 """Command modules and the sub-commands each adds (a test checks the names)."""
 

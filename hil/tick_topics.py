@@ -278,13 +278,15 @@ fields included: docs/recording.md): a run checks its recording fits before it s
 
 
 def open_run_recording(cfg: Config, command: str, backend: str, path: str | Path | None,
-                       force: bool = False, folder: str | Path = "recordings"):
+                       force: bool = False, folder: str | Path = "recordings",
+                       live: tuple[str, int] | None = None):
     """Open the recording of a run: the topics, the metadata and the config attachment.
 
     Returns ``(recorder, claim)`` (``hil.outputs.Claim``: the path, and whether this run
     created it). ``path`` ``None`` creates ``recordings/<time>_<scenario>_<command>.mcap``
     exclusively (numbered when a run of the same second has the name); a given path is
-    refused when it exists (unless ``force``) or is not a regular file.
+    refused when it exists (unless ``force``) or is not a regular file. ``live``
+    ``(host, port)``: the writer also serves the ticks to Foxglove there (``docs/live.md``).
     """
     import shutil
     import time
@@ -315,7 +317,7 @@ def open_run_recording(cfg: Config, command: str, backend: str, path: str | Path
                                       media_type="application/yaml"))
     try:
         rec = Recorder.open(claim.path, TOPICS, run_metadata(cfg, command, backend),
-                            attachments, overwrite=True)
+                            attachments, overwrite=True, live=live)
     except BaseException:
         claim.discard()
         raise

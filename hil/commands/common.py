@@ -18,8 +18,9 @@ if TYPE_CHECKING:
 # hil.build and hil.report (numpy, yaml) are imported where they are used: a dry run starts
 # its emulator child before it loads them, so the two start-ups overlap.
 
-__all__ = ["add_config_args", "add_report_args", "add_record_args", "load_from_args",
-           "windows_from_args", "print_report", "stop_signals", "STOP_SIGNALS"]
+__all__ = ["add_config_args", "add_report_args", "add_record_args", "add_live_args",
+           "live_from_args", "print_live", "load_from_args", "windows_from_args", "print_report",
+           "stop_signals", "STOP_SIGNALS"]
 
 
 def add_config_args(p: argparse.ArgumentParser, optional: bool = False) -> None:
@@ -46,6 +47,33 @@ def add_record_args(p: argparse.ArgumentParser) -> None:
                    help="with -o: replace FILE if it exists (without it an existing file is "
                    "refused and nothing runs)")
     p.add_argument("--no-record", action="store_true", help="do not record")
+
+
+def add_live_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--live", metavar="[HOST:]PORT", default=None,
+                   help="serve the run to Foxglove as it happens (a WebSocket server in the "
+                   "recording's writer process, the recording's topics; docs/live.md); bound "
+                   "to 127.0.0.1 unless HOST is given; port 0 picks a free one")
+
+
+def live_from_args(args) -> tuple[str, int] | None:
+    """``(host, port)`` of ``--live``, or ``None``; UsageError if malformed or not recording."""
+    text = getattr(args, "live", None)
+    if text is None:
+        return None
+    from hil.recording.live import parse_address
+
+    address = parse_address(text)
+    if args.no_record:
+        raise UsageError("--live serves what the recording's writer writes: drop --no-record")
+    return address
+
+
+def print_live(rec, command: str) -> None:
+    """Say where the live view serves (stderr), if the recording has one."""
+    if rec is not None and rec.live_url is not None:
+        print(f"hil {command}: live view on {rec.live_url} (Foxglove: Open connection, "
+              "Foxglove WebSocket)", file=sys.stderr, flush=True)
 
 
 MAX_BAUD = 12_000_000

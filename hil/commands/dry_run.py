@@ -4,7 +4,14 @@ from __future__ import annotations
 
 import math
 
-from hil.commands.common import add_config_args, add_record_args, add_report_args, load_from_args
+from hil.commands.common import (
+    add_config_args,
+    add_live_args,
+    add_record_args,
+    add_report_args,
+    live_from_args,
+    load_from_args,
+)
 
 FAST_WATCHDOG_MS = 1000.0
 """Device watchdog of ``--fast`` runs (ms) unless ``--set runtime.watchdog_ms=`` says otherwise."""
@@ -32,10 +39,12 @@ def add_parser(sub) -> None:
                    "inproc://emulator?mode=lockstep or inproc://fake?drop=0.01")
     add_report_args(p)
     add_record_args(p)
+    add_live_args(p)
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
+    live_from_args(args)  # a bad --live is refused before the emulator starts
     if not any(o.startswith("runtime.watchdog_ms=") for o in args.overrides):
         # The emulator drives no motor, and on a shared VM a process can be descheduled for
         # 20 ms and more (measured: a 22 ms gap between two samples): the rig's 20 ms

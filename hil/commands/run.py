@@ -6,9 +6,11 @@ import sys
 
 from hil.commands.common import (
     add_config_args,
+    add_live_args,
     add_record_args,
     add_report_args,
     baud_rate,
+    live_from_args,
     load_from_args,
 )
 from hil.commands.running import execute
@@ -32,6 +34,7 @@ def add_parser(sub) -> None:
                    "run) when arming; without it such a device refuses to arm")
     add_report_args(p)
     add_record_args(p)
+    add_live_args(p)
     p.set_defaults(func=run)
 
 
@@ -51,6 +54,7 @@ def run(args) -> int:
     cfg = load_from_args(args)
     port = args.port
     url = port if "://" in port else f"serial://{port}?baud={args.baud}"
+    live_from_args(args)  # a bad --live is refused before the prompt: nothing runs
     if args.output is not None and not args.no_record:  # before the prompt: nothing runs
         from pathlib import Path
 

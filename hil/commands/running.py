@@ -12,7 +12,13 @@ import threading
 import time
 from collections.abc import Callable
 
-from hil.commands.common import print_report, stop_signals, windows_from_args
+from hil.commands.common import (
+    live_from_args,
+    print_live,
+    print_report,
+    stop_signals,
+    windows_from_args,
+)
 from hil.config import Config
 from hil.errors import UsageError
 from hil.runtime.backends import Backend
@@ -128,6 +134,7 @@ def execute(cfg: Config, url: str, open_backend: Callable[[], Backend], args,
     """Run ``cfg`` on the backend ``open_backend()`` opens (named ``url``), record it, print
     the report, return the exit code."""
     windows = windows_from_args(args)
+    live = live_from_args(args)
     if cfg["sensors.ideal"]:
         raise UsageError("sensors.ideal: true needs the true plant state, which only hil "
                          "simulate has; a device reports encoder and tacho counts")
@@ -143,8 +150,9 @@ def execute(cfg: Config, url: str, open_backend: Callable[[], Backend], args,
         if replacing:
             opening.result()  # raises what opening raised; nothing written yet
         if record:
-            rec, claim = open_run_recording(cfg, command, url, args.output, force)
+            rec, claim = open_run_recording(cfg, command, url, args.output, force, live=live)
             path = claim.path
+            print_live(rec, command)
     except BaseException:
         opening.close()
         raise

@@ -13,7 +13,9 @@ pipes. All offsets are *virtual*: they only grow; the ring position is ``v % siz
   records out; the first ack (0) says the file is open and the writer ready;
 * writer -> loop, its stdout: one JSON object a line: ``{"storage_failure": {"errno",
   "error", "lost_from_ns", "file_bytes"}}`` once, when the file cannot be written (a full
-  disk), and ``{"written": {topic: messages}}`` when it has finished (what the file holds).
+  disk), and ``{"written": {topic: messages}}`` when it has finished (what the file holds);
+  with a live view, ``{"live": {"host", "port", "url"}}`` before it is ready, or
+  ``{"live_failure": "why"}`` and exit code 4 when the server cannot start.
 
 The setup (topics, metadata, attachments, periods) goes to the writer pickled on its stdin.
 The reader needs none of this but :class:`Attachment` and the metadata names.
@@ -27,7 +29,7 @@ from enum import IntEnum
 
 __all__ = ["NOTIFY", "ACK", "CLOSE_MARK", "EVENT_HEAD", "EVENT_TEXT_LIMIT",
            "RECORDING_METADATA", "RECORDING_END_METADATA", "LogLevel", "Attachment",
-           "STORAGE_FAILURE", "WRITTEN"]
+           "STORAGE_FAILURE", "WRITTEN", "LIVE", "LIVE_FAILURE"]
 
 NOTIFY = struct.Struct("<qq")
 ACK = struct.Struct("<q")
@@ -79,3 +81,7 @@ STORAGE_FAILURE = "storage_failure"
 """Key of the writer's status line when the file could not be written."""
 WRITTEN = "written"
 """Key of the writer's last status line: the messages per topic in the file."""
+LIVE = "live"
+"""Key of the writer's status line saying where the live view serves (before it is ready)."""
+LIVE_FAILURE = "live_failure"
+"""Key of the writer's status line when the live view's server could not start."""

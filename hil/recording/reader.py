@@ -238,6 +238,13 @@ class Recording:
         self._columns[topic] = result
         return result
 
+    def raw_messages(self, topic: str) -> Iterator[tuple[int, memoryview]]:
+        """Each message of a topic as stored, ``(log_time_ns, data)``, in file order (what
+        ``hil view`` serves)."""
+        self._info(topic)
+        for part in self._parts[topic]:
+            yield int.from_bytes(part[:8], "little"), part[_TIMES:]
+
     def messages(self, topic: str) -> Iterator[dict[str, Any]]:
         """Each message of a topic as a dict (fields plus ``log_time_ns``), in file order.
 

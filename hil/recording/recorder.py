@@ -30,12 +30,14 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any, BinaryIO
 
-from hil.errors import ConfigError, RunError
+from hil.errors import ConfigError, RunError, UsageError
 from hil.recording.handoff import (
     ACK,
     CLOSE_MARK,
     EVENT_HEAD,
     EVENT_TEXT_LIMIT,
+    LIVE,
+    LIVE_FAILURE,
     NOTIFY,
     STORAGE_FAILURE,
     WRITTEN,
@@ -108,6 +110,8 @@ class Recorder:
         self._released = False
         self._failure: dict | None = None
         self._written: dict[str, int] | None = None
+        self._live: dict | None = None
+        self._live_failure: str | None = None
         self._status = b""
 
     # ------------------------------------------------------------------ opening
@@ -125,6 +129,7 @@ class Recorder:
         ring_bytes: int = 16 * 1024 * 1024,
         fsync: bool = True,
         start_timeout_s: float = 30.0,
+        live: tuple[str, int] | None = None,
     ) -> Recorder:
         """Create the MCAP file, start its writer process and return the recorder.
 
@@ -152,6 +157,10 @@ class Recorder:
             fsync the file after each flush (survives power loss, not only process death).
         start_timeout_s : float
             How long [s] to wait for the writer process to open the file.
+        live : (str, int), optional
+            ``(host, port)``: the writer process also serves every message to Foxglove
+            clients there (``docs/live.md``; port 0 lets the system choose, see
+            :attr:`live_url`). Needs foxglove-sdk.
 
         Raises
         ------
@@ -161,6 +170,8 @@ class Recorder:
             A topic, field, type, metadata or attachment is malformed.
         RunError
             The writer process did not start.
+        UsageError
+            The live view cannot serve at ``live`` (in use, foxglove-sdk missing).
         """
         layouts = validate_topics(topics)
         meta = check_metadata(metadata or {})
@@ -169,7 +180,7 @@ class Recorder:
         _check_ring_bytes(ring_bytes, layouts)
         setup = writer_setup(layouts, meta, attachments, chunk_period_s=chunk_period_s,
                              handoff_period_s=handoff_period_s, ring_bytes=ring_bytes,
-                             fsync=fsync)
+                             fsync=fsync, live=live)
         path = Path(path)
         created = not os.path.lexists(path)
         out = _create_file(path, overwrite)
@@ -200,9 +211,12 @@ class Recorder:
         while True:
             ready, _, _ = select.select([self._ack_fd], [], [], 0.05)
             if ready and os.read(self._ack_fd, ACK.size):
+                self._read_status()  # the live view's address comes before the ready ack
                 return
             if self._process.poll() is not None:
                 failure = self.storage_failure()
+                if self._live_failure is not None:
+                    raise UsageError(self._live_failure)
                 if failure is not None:
                     raise RunError(f"cannot write the recording {self.path}: "
                                    f"{failure['error']}")
@@ -314,6 +328,11 @@ class Recorder:
         return self._failure
 
     @property
+    def live_url(self) -> str | None:
+        """``ws://HOST:PORT`` where the writer serves the live view, or ``None`` (no ``live``)."""
+        return self._live["url"] if self._live else None
+
+    @property
     def written(self) -> dict[str, int] | None:
         """Once closed: the messages per topic the file holds (complete chunks only), as the
         writer counted them; ``None`` if it did not say (it was killed)."""
@@ -343,6 +362,10 @@ class Recorder:
                 self._failure = msg[STORAGE_FAILURE]
             if isinstance(msg.get(WRITTEN), dict):
                 self._written = msg[WRITTEN]
+            if isinstance(msg.get(LIVE), dict):
+                self._live = msg[LIVE]
+            if isinstance(msg.get(LIVE_FAILURE), str):
+                self._live_failure = msg[LIVE_FAILURE]
 
     # ------------------------------------------------------------------ hand-off
     def _send_batch(self) -> bool:

@@ -123,8 +123,10 @@ def writer_setup(
     handoff_period_s: float,
     ring_bytes: int,
     fsync: bool,
+    live: tuple[str, int] | None = None,
 ) -> dict[str, Any]:
-    """What the writer process is sent: topics, metadata, attachments, chunk period, fsync.
+    """What the writer process is sent: topics, metadata, attachments, chunk period, fsync,
+    and the live view's address.
 
     Parameters
     ----------
@@ -140,6 +142,9 @@ def writer_setup(
         Size of the shared ring [bytes].
     fsync : bool
         Whether the writer fsyncs the file after each chunk.
+    live : (str, int), optional
+        ``(host, port)``: the writer also serves the ticks to Foxglove there
+        (:mod:`hil.recording.live`); ``None``: no live view.
     """
     open_ns = time.time_ns()
     return {
@@ -163,6 +168,7 @@ def writer_setup(
         "chunk_period_s": chunk_period_s,
         "fsync": fsync,
         "library": f"trms-hil/{hil.__version__}",
+        "live": {"host": live[0], "port": int(live[1]), "rate_hz": 0.0} if live else None,
     }
 
 

@@ -46,6 +46,8 @@ from hil.recording.handoff import (
     ACK,
     CLOSE_MARK,
     EVENT_HEAD,
+    LIVE,
+    LIVE_FAILURE,
     NOTIFY,
     RECORDING_END_METADATA,
     STORAGE_FAILURE,
@@ -428,8 +430,13 @@ class _FileWriter:
             pass
 
 
-def run(ring_fd: int, notify_fd: int, ack_fd: int, out: _RawFile, setup: dict[str, Any]) -> None:
-    """Serve one recording until the loop closes it or goes away, then finalise the file."""
+def run(ring_fd: int, notify_fd: int, ack_fd: int, out: _RawFile, setup: dict[str, Any],
+        live: Any = None) -> None:
+    """Serve one recording until the loop closes it or goes away, then finalise the file.
+
+    ``live`` (a :class:`hil.recording.live.RingPublisher`, for ``--live``) gets each batch
+    before the file does: a client sees a tick as soon as it is handed over.
+    """
     ring = mmap.mmap(ring_fd, 0, flags=mmap.MAP_SHARED)
     size = len(ring)
     file = _FileWriter(out, setup)
@@ -454,7 +461,10 @@ def run(ring_fd: int, notify_fd: int, ack_fd: int, out: _RawFile, setup: dict[st
                     running = False
                     break
                 begin = start % size
-                file.add_batch(ring[begin : begin + stop - start])
+                batch = ring[begin : begin + stop - start]
+                if live is not None:
+                    live = _publish(live, batch)
+                file.add_batch(batch)
                 if acks_open:
                     acks_open = _ack(ack_fd, stop)
         if file.pending_bytes and (
@@ -463,6 +473,32 @@ def run(ring_fd: int, notify_fd: int, ack_fd: int, out: _RawFile, setup: dict[st
             file.flush()
     file.finish(end)
     ring.close()
+
+
+def _publish(live: Any, batch: bytes) -> Any:
+    """Publish a batch live; on an error, say so once and stop publishing (the file goes on)."""
+    try:
+        live.publish(batch)
+    except Exception as exc:  # the live view must never cost the recording
+        print(f"hil recording writer: live view stopped: {exc!r}", file=sys.stderr)
+        return None
+    return live
+
+
+def start_live(setup: dict[str, Any]) -> Any:
+    """The live view's server and publisher, if the setup asks for one (``setup["live"]``:
+    host, port, rate_hz); ``None`` otherwise. Raises UsageError if it cannot serve."""
+    options = setup.get("live")
+    if not options:
+        return None
+    from hil.recording.live import ChannelSpec, LiveServer, RingPublisher, layout_channel
+
+    specs = [layout_channel(TopicLayout.build(topic, fields)) for topic, fields in setup["topics"]]
+    specs.append(ChannelSpec(EVENTS_TOPIC, "foxglove.Log", "jsonschema",
+                             json.dumps(FOXGLOVE_LOG_SCHEMA).encode(), "json", per_tick=False))
+    server = LiveServer(specs, options["host"], options["port"],
+                        rate_hz=options.get("rate_hz", 0.0))
+    return RingPublisher(server, len(specs) - 1, event_json)
 
 
 def _ack(fd: int, offset: int) -> bool:
@@ -485,7 +521,19 @@ def main(argv: list[str]) -> int:
     setup = pickle.load(sys.stdin.buffer)
     out = _RawFile(out_fd)
     try:
-        run(ring_fd, notify_fd, ack_fd, out, setup)
+        live = start_live(setup)
+    except Exception as exc:  # UsageError: the address is in use, or foxglove-sdk is missing
+        out.close()
+        sys.stdout.write(json.dumps({LIVE_FAILURE: str(exc)}) + "\n")
+        sys.stdout.flush()
+        return 4
+    if live is not None:  # before the first ack: the loop reads it once the writer is ready
+        server = live.server
+        sys.stdout.write(json.dumps({LIVE: {"host": server.host, "port": server.port,
+                                            "url": server.url}}) + "\n")
+        sys.stdout.flush()
+    try:
+        run(ring_fd, notify_fd, ack_fd, out, setup, live)
     except OSError as exc:  # the file's start could not be written (a full disk at start)
         sys.stdout.write(json.dumps({STORAGE_FAILURE: {
             "errno": exc.errno, "error": exc.strerror or str(exc), "lost_from_ns": 0,
@@ -494,7 +542,20 @@ def main(argv: list[str]) -> int:
         return 3
     finally:
         out.close()
+        if live is not None:
+            _stop_live(live.server)
     return 0
+
+
+def _stop_live(server: Any, wait_s: float = 1.0) -> None:
+    """Stop the live view's server, waiting at most ``wait_s``: the SDK's stop waits for every
+    client's close (measured: 50 s for a client that stopped reading), and the recording is
+    already finalised; the process's exit closes what is left."""
+    import threading
+
+    stopper = threading.Thread(target=server.close, name="live-stop", daemon=True)
+    stopper.start()
+    stopper.join(wait_s)
 
 
 if __name__ == "__main__":
