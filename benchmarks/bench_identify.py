@@ -26,12 +26,13 @@ SEEDS = tuple(range(1, 11))
 def identify_recovery() -> dict:
     from benchmarks.identify_trials import trial
 
-    rows = []
+    rows, trials = [], []
     with tempfile.TemporaryDirectory() as tmp:
         for seed in SEEDS:
             folder = Path(tmp) / f"seed{seed}"
             folder.mkdir()
             r = trial(seed, folder)
+            trials.append(r)
             worst = max(r["errors_percent"], key=lambda k: abs(r["errors_percent"][k]))
             err = abs(r["errors_percent"][worst])
             rows.append({"seed": seed, "max_error_percent": round(err, 3),
@@ -40,9 +41,14 @@ def identify_recovery() -> dict:
                          "heldout_deg": [round(x, 4) for x in r["heldout_deg"]],
                          "fit_rms": round(r["fit_rms"], 3), "fit_s": round(r["seconds"], 1)})
     fit_s = [r["fit_s"] for r in rows]
+    by_key: dict[str, float] = {}
+    for r in trials:
+        for k, e in r["errors_percent"].items():
+            by_key[k] = max(by_key.get(k, 0.0), round(abs(e), 3))
     return {"seeds": rows,
             "max_error_percent": max(r["max_error_percent"] for r in rows),
             "max_heldout_ratio": max(max(r["heldout_ratio"]) for r in rows),
+            "max_error_percent_by_key": by_key,
             "all_fitted": all(not r["not_fitted"] for r in rows),
             "fit_s_median": statistics.median(fit_s), "fit_s_max": max(fit_s)}
 

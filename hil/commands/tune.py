@@ -36,6 +36,11 @@ def add_parser(sub) -> None:
     p.add_argument("--plants-n", type=int, default=20, metavar="N",
                    help="with --plants: the first N plants of FILE feasible for each scenario "
                    "(default 20)")
+    p.add_argument("--set", dest="overrides", action="append", default=[],
+                   metavar="KEY=VALUE",
+                   help="override a config key in every run, before the point's gains "
+                   "(repeatable): --set plant.preset=my_rig.yaml tunes on an identified rig "
+                   "(hil identify)")
     p.add_argument("--top", type=int, default=5, metavar="N", help="best points to print")
     p.add_argument("-o", "--output", metavar="FILE", default=None,
                    help="write the winner as a config layer (YAML), a new file")
@@ -47,7 +52,7 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     from hil.config import configs_dir
     from hil.sweep.executors import DaskCluster, LocalPool, available_cpus
-    from hil.sweep.tune import SPACES, render, tune, tuning_plants
+    from hil.sweep.tune import SCENARIOS, SPACES, render, tune, tuning_plants
 
     if args.kind not in SPACES:
         raise UsageError(f"hil tune {args.kind}: expected one of {', '.join(SPACES)}")
@@ -57,7 +62,11 @@ def run(args) -> int:
         raise UsageError(f"--top {args.top}: expected at least 1")
     if args.plants_n < 1:
         raise UsageError(f"--plants-n {args.plants_n}: expected at least 1")
-    plants = (tuning_plants(args.plants, args.plants_n, configs_dir())
+    from hil.build import load_config
+
+    for name, _ in SCENARIOS:  # a bad --set: exit 2 before any run
+        load_config(configs_dir() / name, args.overrides)
+    plants = (tuning_plants(args.plants, args.plants_n, configs_dir(), args.overrides)
               if args.plants is not None else None)
     if args.output is not None:
         from pathlib import Path
@@ -79,7 +88,7 @@ def run(args) -> int:
 
     try:
         ranked = tune(args.kind, args.budget, args.seed, executor, configs_dir(), progress,
-                      plants)
+                      plants, args.overrides)
     finally:
         executor.close()
     if sys.stderr.isatty():
@@ -89,7 +98,8 @@ def run(args) -> int:
     best = ranked[0]
     command = shlex.join(["hil", "tune", args.kind, "--budget", str(args.budget), "--seed",
                           str(args.seed), *(["--plants", args.plants, "--plants-n",
-                                             str(args.plants_n)] if plants else [])])
+                                             str(args.plants_n)] if plants else []),
+                          *(f"--set={o}" for o in args.overrides)])
     note = (f"Robust: every point also ran on the first {args.plants_n} plants of "
             f"{args.plants} feasible for each scenario; the score adds each metric's 95th "
             "percentile over them over its target." if plants else "")

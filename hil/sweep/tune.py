@@ -143,7 +143,8 @@ def robust_term(plant_reports: Sequence[Sequence[dict]]) -> float:
     return total
 
 
-def tuning_plants(plants_path: str, n: int, configs_dir: Path) -> list[list[tuple[str, ...]]]:
+def tuning_plants(plants_path: str, n: int, configs_dir: Path,
+                  base: Sequence[str] = ()) -> list[list[tuple[str, ...]]]:
     """Per scenario of :data:`SCENARIOS`, the ``--set`` overrides of the first ``n`` plants of
     ``plants_path`` (``hil.sweep.plants``) that are feasible for it (``hil.sweep.feasibility``):
     a plant no controller can hold would only add the same infinity to every point."""
@@ -157,7 +158,7 @@ def tuning_plants(plants_path: str, n: int, configs_dir: Path) -> list[list[tupl
         chosen = []
         for plant in plant_set.plants:
             sets = tuple(f"{k}={v}" for k, v in plant)
-            if feasible(load_config(configs_dir / name, list(sets)))[0]:
+            if feasible(load_config(configs_dir / name, [*base, *sets]))[0]:
                 chosen.append(sets)
                 if len(chosen) == n:
                     break
@@ -232,8 +233,8 @@ def refine(kind: str, center: Sequence[str], n: int, seed: int) -> list[tuple[st
 
 
 def tune(kind: str, budget: int, seed: int, executor, configs_dir: Path,
-         progress=None, plants: Sequence[Sequence[tuple[str, ...]]] | None = None
-         ) -> list[Candidate]:
+         progress=None, plants: Sequence[Sequence[tuple[str, ...]]] | None = None,
+         base: Sequence[str] = ()) -> list[Candidate]:
     """Run every point of :func:`draw` on both scenarios; the candidates best first.
 
     Parameters
@@ -251,6 +252,9 @@ def tune(kind: str, budget: int, seed: int, executor, configs_dir: Path,
     plants : sequence of two sequences of overrides, optional
         Per scenario, the true plants (``truth.*`` overrides, :func:`tuning_plants`) every
         point also runs on; its score then adds :func:`robust_term`.
+    base : sequence of str
+        ``--set`` overrides of every run, before the point's gains (``plant.preset=MY_RIG``:
+        tune on an identified rig's model); the actuator budget's reference runs with them.
 
     Raises
     ------
@@ -269,7 +273,7 @@ def tune(kind: str, budget: int, seed: int, executor, configs_dir: Path,
 
     total += 2
     paper = [Candidate(-1, ("controller.kind=dobc",))]  # the actuator budget's reference
-    _evaluate(paper, executor, configs_dir, step, None)
+    _evaluate(paper, executor, configs_dir, step, None, base=base)
     reference = paper[0].reports
     if paper[0].score == math.inf:
         from hil.errors import RunError
@@ -278,16 +282,16 @@ def tune(kind: str, budget: int, seed: int, executor, configs_dir: Path,
                        "budget to tune against")
     cands = [Candidate(i, (f"controller.kind={kind}", *sets))
              for i, sets in enumerate(draw(kind, n_global, seed))]
-    _evaluate(cands, executor, configs_dir, step, reference, plants)
+    _evaluate(cands, executor, configs_dir, step, reference, plants, base)
     best = min(cands, key=lambda c: (c.score, c.index))
     local = [Candidate(len(cands) + i, (f"controller.kind={kind}", *sets))
              for i, sets in enumerate(refine(kind, best.overrides[1:], budget // 2, seed))]
-    _evaluate(local, executor, configs_dir, step, reference, plants)
+    _evaluate(local, executor, configs_dir, step, reference, plants, base)
     return sorted(cands + local, key=lambda c: (c.score, c.index))
 
 
 def _evaluate(cands: list[Candidate], executor, configs_dir: Path, step,
-              reference: Sequence[dict] | None, plants=None) -> None:
+              reference: Sequence[dict] | None, plants=None, base: Sequence[str] = ()) -> None:
     """Run every candidate on both scenarios (and on each scenario's tuning ``plants``);
     fill in its reports and score."""
     from hil.build import load_config
@@ -304,7 +308,7 @@ def _evaluate(cands: list[Candidate], executor, configs_dir: Path, step,
         for c in cands:
             for truth in truths:
                 try:
-                    cfgs.append(load_config(path, [*c.overrides, *truth]))
+                    cfgs.append(load_config(path, [*base, *c.overrides, *truth]))
                 except ConfigError as exc:  # a draw the model refuses: the space is wrong
                     raise UsageError(f"point {c.index} ({' '.join(c.overrides)}): "
                                      f"{exc}") from None
