@@ -158,3 +158,20 @@ def test_a_robust_tuning_adds_the_plants_term_to_the_nominal_score(tmp_path):
     assert got["plants"] == [1, 1]
     for r in got["ranking"]:
         assert r["robust"] > 0 and r["score"] > r["robust"]
+
+
+def test_set_tunes_on_another_model_and_a_bad_key_is_refused_before_any_run(tmp_path):
+    """``--set`` reaches every run (the reference's too): on a rig whose model has a quarter of
+    the tail slope the same defaults score differently; a bad key is exit 2 at once."""
+    code, out, err = cli("tune", "backstepping", "--budget", "0", "--jobs", "1", "--json",
+                         timeout_s=300)
+    assert code == 0, err
+    nominal = json.loads(out)["default"]["score"]
+    rig = ["--set", "plant.tail.a=0.10", "--set", "plant.tail.b_pos=0.13", "--set",
+           "plant.tail.b_neg=0.13"]
+    code, out, err = cli("tune", "backstepping", "--budget", "0", "--jobs", "1", "--json",
+                         *rig, timeout_s=300)
+    assert code == 0, err
+    assert json.loads(out)["default"]["score"] != nominal
+    code, out, err = cli("tune", "backstepping", "--budget", "0", "--set", "plant.nope=1")
+    assert code == 2 and "plant.nope" in err and "Traceback" not in err
