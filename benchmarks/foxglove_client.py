@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import socket
 import struct
+import sys
 import time
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
@@ -148,3 +149,44 @@ class FoxgloveClient:
             self.close()
         except OSError:
             pass
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python benchmarks/foxglove_client.py URL TOPIC...``: a viewer in its own process.
+
+    Subscribes, reads until the server closes, then prints one JSON object: messages per
+    topic and the latency from each message's log time to its arrival [ms] (p50, p99, max),
+    measured on this machine's wall clock, as the log times are.
+    """
+    import argparse
+
+    import numpy as np
+
+    parser = argparse.ArgumentParser(description=main.__doc__.split("\n")[0])
+    parser.add_argument("url")
+    parser.add_argument("topics", nargs="+")
+    parser.add_argument("--skip-s", type=float, default=1.0,
+                        help="leave out the first seconds of log time (start-up)")
+    args = parser.parse_args(argv)
+    counts = dict.fromkeys(args.topics, 0)
+    latency, first = [], None
+    with FoxgloveClient(args.url) as client:
+        client.subscribe(args.topics)
+        print("subscribed", file=sys.stderr, flush=True)
+        for m in client.messages(timeout_s=10):
+            counts[m.topic] += 1
+            first = m.log_time_ns if first is None else first
+            if m.log_time_ns - first >= args.skip_s * 1e9:
+                latency.append(m.received_ns - m.log_time_ns)
+    ms = np.asarray(latency, dtype=float) / 1e6
+    out = {"messages": counts, "latency_ms_n": int(ms.size), "cpu_s": round(time.process_time(), 2)}
+    if ms.size:
+        out.update(latency_ms_p50=round(float(np.percentile(ms, 50)), 2),
+                   latency_ms_p99=round(float(np.percentile(ms, 99)), 2),
+                   latency_ms_max=round(float(ms.max()), 2))
+    print(json.dumps(out))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -249,3 +249,24 @@ def test_view_serves_a_recording_with_its_time_range(live_run, clients, tmp_path
     assert received == recorded[len(recorded) - len(received):]
     assert len(received) > len(recorded) // 2
     view.stop()
+
+
+def test_the_layout_plots_fields_the_ticks_record():
+    """docs/foxglove_layout.json: every plotted path is a recorded field, every panel is in
+    the arrangement, and docs/live.md describes each panel by its title."""
+    from hil.tick_topics import TOPICS
+
+    layout = json.loads((ROOT / "docs" / "foxglove_layout.json").read_text())
+    fields = {f"{topic}.{name}" for topic, spec in TOPICS.items() for name, _ in spec}
+    panels = layout["configById"]
+    for config in panels.values():
+        for path in config.get("paths", []):
+            assert path["value"] in fields, path["value"]
+
+    def leaves(node):
+        return [node] if isinstance(node, str) else leaves(node["first"]) + leaves(node["second"])
+
+    assert sorted(leaves(layout["layout"])) == sorted(panels)
+    page = (ROOT / "docs" / "live.md").read_text()
+    for config in panels.values():
+        assert config["foxglovePanelTitle"] in page
