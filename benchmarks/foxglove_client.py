@@ -24,6 +24,7 @@ __all__ = ["SUBPROTOCOL", "FoxgloveClient", "Message"]
 
 SUBPROTOCOL = "foxglove.sdk.v1"
 _MESSAGE_DATA = struct.Struct("<BIQ")
+_CLIENT_DATA = struct.Struct("<BI")
 _PLAYBACK = struct.Struct("<BBfBQI")
 
 
@@ -99,10 +100,25 @@ class FoxgloveClient:
             subs.append({"id": sub, "channelId": self.channels[topic]["id"]})
         self.ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
 
-    def set_parameter(self, name: str, value: float) -> None:
-        self.ws.send(json.dumps({"op": "setParameters", "id": "set",
-                                 "parameters": [{"name": name, "value": value,
-                                                 "type": "float64"}]}))
+    def set_parameter(self, name: str, value) -> None:
+        """A setParameters of one parameter: a number (float64), a list of numbers
+        (float64_array) or a string."""
+        param = {"name": name, "value": value}
+        if isinstance(value, int | float):
+            param["type"] = "float64"
+        elif isinstance(value, list):
+            param["type"] = "float64_array"
+        self.ws.send(json.dumps({"op": "setParameters", "id": "set", "parameters": [param]}))
+
+    def advertise(self, topic: str, channel_id: int = 1, encoding: str = "json") -> int:
+        """Advertise a client channel (the server needs the clientPublish capability)."""
+        self.ws.send(json.dumps({"op": "advertise", "channels": [
+            {"id": channel_id, "topic": topic, "encoding": encoding, "schemaName": ""}]}))
+        return channel_id
+
+    def publish(self, channel_id: int, data: bytes) -> None:
+        """A ClientMessageData frame (binary opcode 1) on an advertised client channel."""
+        self.ws.send(_CLIENT_DATA.pack(1, channel_id) + data)
 
     def get_parameters(self, names: list[str]) -> None:
         self.ws.send(json.dumps({"op": "getParameters", "parameterNames": names, "id": "get"}))

@@ -6,6 +6,10 @@ exactly as the device reported them — to a new ``ControlPipeline``. Without ov
 commands must come out bit for bit as recorded; ``verify`` reports the first tick where they
 do not. With overrides the result is open loop: what a changed controller would have sent on
 the same measurements (the plant never saw those commands).
+
+A run's live changes (``--allow-live-changes``: its ``live_change`` events,
+``hil.live_changes``) are applied before the tick each took effect at, as the run applied
+them, so a run with changes replays bit for bit too (with ``--set``, on top of the overrides).
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ import numpy as np
 from hil.build import load_config
 from hil.config import Config
 from hil.errors import ConfigError
+from hil.live_changes import apply_change, recorded_changes
 from hil.pipeline import ControlPipeline
 from hil.recording import DamagedRecordingWarning, TruncatedRecordingWarning, open_recording
 from hil.report import RunTrace
@@ -178,7 +183,14 @@ def replay(rec, cfg: Config, on_tick=None) -> ReplayResult:
     guard = SafetyLimits(cfg).guard  # as the run applied them: 0 V on the tick that crossed
     out = np.zeros((n, 2), dtype=np.int64)
     first = None
+    changes = recorded_changes(rec)
+    next_change = changes[0].tick if changes else None
     for i, (k, ey, ep, tt, tm, ut, um) in enumerate(zip(*cols)):
+        if next_change is not None and k >= next_change:
+            while changes and changes[0].tick <= k:  # before the tick, as the run did
+                change = changes.pop(0)
+                apply_change(pipe, change.key, change.value)
+            next_change = changes[0].tick if changes else None
         pipe.tick(k, (ey, ep, tt, tm), (ut, um))
         guard(pipe)
         mv = pipe.mv

@@ -144,6 +144,10 @@ class TickLogger:
 
     ``t0_ns`` is the log time of tick 0 (Unix epoch, so Foxglove shows dates); tick ``k`` is
     logged at ``t0_ns + k * period_ns``, so the log times of a replay match the original's.
+
+    A recorder that takes live changes (``--allow-live-changes``) has a ``changes_fd``: after
+    a tick is logged, every ``hil.live_changes.POLL_EVERY_S`` of ticks, one non-blocking read
+    of it picks up the changes the writer validated and applies them from the next tick on.
     """
 
     NO_TIMING = (0, 0.0, 0.0, 0, 0, 0, 0, 0)
@@ -155,6 +159,11 @@ class TickLogger:
         self._control = recorder.topic(CONTROL)
         self._check_every = max(1, round(1e9 / period_ns))  # once a second of ticks
         self._next_check = self._check_every
+        self.changes = None
+        if getattr(recorder, "changes_fd", None) is not None:
+            from hil.live_changes import ChangePoller
+
+            self.changes = ChangePoller(recorder.changes_fd, recorder, t0_ns, period_ns)
 
     def storage_error(self) -> RunError | None:
         """The failure to name if the recording can no longer be written (a full disk), or
@@ -194,6 +203,9 @@ class TickLogger:
             *z[0], *z[1], *z[2], *zb[0], *zb[1], *zb[2], *eps[0], *eps[1], *eps[2],
             *st.xi[1], *v[0], *v[1], *st.vf[0], *st.vf[1], *st.dhat[1],
             st.u_requested[0], st.u_requested[1], pipe.mv[0], pipe.mv[1]))
+        changes = self.changes
+        if changes is not None and k >= changes.next_k:
+            changes.poll(k, pipe)
 
     def runner_hook(self, t_start_ns: int):
         """An ``on_tick`` for ``hil.runtime.runner.Runner`` that logs each device tick;
@@ -279,14 +291,15 @@ fields included: docs/recording.md): a run checks its recording fits before it s
 
 def open_run_recording(cfg: Config, command: str, backend: str, path: str | Path | None,
                        force: bool = False, folder: str | Path = "recordings",
-                       live: tuple[str, int] | None = None):
+                       live: tuple[str, int] | None = None, live_changes: bool = False):
     """Open the recording of a run: the topics, the metadata and the config attachment.
 
     Returns ``(recorder, claim)`` (``hil.outputs.Claim``: the path, and whether this run
     created it). ``path`` ``None`` creates ``recordings/<time>_<scenario>_<command>.mcap``
     exclusively (numbered when a run of the same second has the name); a given path is
     refused when it exists (unless ``force``) or is not a regular file. ``live``
-    ``(host, port)``: the writer also serves the ticks to Foxglove there (``docs/live.md``).
+    ``(host, port)``: the writer also serves the ticks to Foxglove there (``docs/live.md``);
+    ``live_changes``: and its clients may change the keys of ``hil.live_changes.ALLOWED``.
     """
     import shutil
     import time
@@ -316,8 +329,13 @@ def open_run_recording(cfg: Config, command: str, backend: str, path: str | Path
                                       "paper_sim1.yaml", data=cfg.text.encode(),
                                       media_type="application/yaml"))
     try:
+        validator = None
+        if live is not None and live_changes:
+            from hil.live_changes import ChangeValidator
+
+            validator = ChangeValidator(json.dumps(cfg.data, sort_keys=True))
         rec = Recorder.open(claim.path, TOPICS, run_metadata(cfg, command, backend),
-                            attachments, overwrite=True, live=live)
+                            attachments, overwrite=True, live=live, live_changes=validator)
     except BaseException:
         claim.discard()
         raise

@@ -19,8 +19,8 @@ if TYPE_CHECKING:
 # its emulator child before it loads them, so the two start-ups overlap.
 
 __all__ = ["add_config_args", "add_report_args", "add_record_args", "add_live_args",
-           "live_from_args", "print_live", "load_from_args", "windows_from_args", "print_report",
-           "stop_signals", "STOP_SIGNALS"]
+           "live_from_args", "live_changes_from_args", "print_live", "load_from_args",
+           "windows_from_args", "print_report", "stop_signals", "STOP_SIGNALS"]
 
 
 def add_config_args(p: argparse.ArgumentParser, optional: bool = False) -> None:
@@ -54,6 +54,11 @@ def add_live_args(p: argparse.ArgumentParser) -> None:
                    help="serve the run to Foxglove as it happens (a WebSocket server in the "
                    "recording's writer process, the recording's topics; docs/live.md); bound "
                    "to 127.0.0.1 unless HOST is given; port 0 picks a free one")
+    p.add_argument("--allow-live-changes", action="store_true",
+                   help="with --live: let Foxglove clients change the reference and a few "
+                   "gains while the run runs (hil.live_changes.ALLOWED; each validated like a "
+                   "--set, applied at a tick, recorded so hil replay --verify reproduces it; "
+                   "docs/live.md)")
 
 
 def live_from_args(args) -> tuple[str, int] | None:
@@ -69,11 +74,25 @@ def live_from_args(args) -> tuple[str, int] | None:
     return address
 
 
+def live_changes_from_args(args) -> bool:
+    """Whether ``--allow-live-changes`` was given; UsageError without ``--live``."""
+    allow = bool(getattr(args, "allow_live_changes", False))
+    if allow and getattr(args, "live", None) is None:
+        raise UsageError("--allow-live-changes takes changes from the live view's clients: "
+                         "give --live [HOST:]PORT too")
+    return allow
+
+
 def print_live(rec, command: str) -> None:
     """Say where the live view serves (stderr), if the recording has one."""
     if rec is not None and rec.live_url is not None:
         print(f"hil {command}: live view on {rec.live_url} (Foxglove: Open connection, "
               "Foxglove WebSocket)", file=sys.stderr, flush=True)
+        if getattr(rec, "changes_fd", None) is not None:
+            from hil.live_changes import ALLOWED
+
+            print(f"hil {command}: live changes allowed: {', '.join(ALLOWED)} (Foxglove: "
+                  "Parameters panel)", file=sys.stderr, flush=True)
 
 
 MAX_BAUD = 12_000_000

@@ -9,6 +9,7 @@ from hil.commands.common import (
     add_live_args,
     add_record_args,
     add_report_args,
+    live_changes_from_args,
     live_from_args,
     load_from_args,
 )
@@ -45,6 +46,7 @@ def add_parser(sub) -> None:
 
 def run(args) -> int:
     live_from_args(args)  # a bad --live is refused before the emulator starts
+    live_changes_from_args(args)
     if not any(o.startswith("runtime.watchdog_ms=") for o in args.overrides):
         # The emulator drives no motor, and on a shared VM a process can be descheduled for
         # 20 ms and more (measured: a 22 ms gap between two samples): the rig's 20 ms

@@ -10,6 +10,7 @@ from hil.commands.common import (
     add_record_args,
     add_report_args,
     baud_rate,
+    live_changes_from_args,
     live_from_args,
     load_from_args,
 )
@@ -38,12 +39,19 @@ def add_parser(sub) -> None:
     p.set_defaults(func=run)
 
 
-def _confirm(port: str) -> None:
+def _confirm(port: str, live_changes: bool = False) -> None:
     if not sys.stdin.isatty():
         raise UsageError("refusing to arm the motors without confirmation: stdin is not a "
                          "terminal; pass --yes")
+    changes = ""
+    if live_changes:
+        from hil.live_changes import ALLOWED
+
+        changes = (" LIVE CHANGES ARE ENABLED: Foxglove clients of the live view may change "
+                   f"{', '.join(ALLOWED)} while the motors run (the soft limits still apply).")
     try:
-        answer = input(f"Arm the TRMS motors on {port}? Stand clear of the rotors. [y/N] ")
+        answer = input(f"Arm the TRMS motors on {port}?{changes} Stand clear of the rotors. "
+                       "[y/N] ")
     except EOFError:  # Ctrl-D: no answer is no
         raise UsageError("not armed: no answer (end of input)") from None
     if answer.strip().lower() not in ("y", "yes"):
@@ -55,6 +63,7 @@ def run(args) -> int:
     port = args.port
     url = port if "://" in port else f"serial://{port}?baud={args.baud}"
     live_from_args(args)  # a bad --live is refused before the prompt: nothing runs
+    allow_changes = live_changes_from_args(args)
     if args.output is not None and not args.no_record:  # before the prompt: nothing runs
         from pathlib import Path
 
@@ -62,5 +71,8 @@ def run(args) -> int:
 
         check_output_path(Path(args.output), "-o", args.force)
     if not args.yes:
-        _confirm(port)
+        _confirm(port, allow_changes)
+    elif allow_changes:
+        print("hil run: live changes are enabled (--allow-live-changes): clients of the live "
+              "view may change the reference and gains while the motors run", file=sys.stderr)
     return execute(cfg, url, lambda: open_backend(url, cfg), args, "run")

@@ -13,6 +13,7 @@ import time
 from collections.abc import Callable
 
 from hil.commands.common import (
+    live_changes_from_args,
     live_from_args,
     print_live,
     print_report,
@@ -135,6 +136,7 @@ def execute(cfg: Config, url: str, open_backend: Callable[[], Backend], args,
     the report, return the exit code."""
     windows = windows_from_args(args)
     live = live_from_args(args)
+    allow_changes = live_changes_from_args(args)
     if cfg["sensors.ideal"]:
         raise UsageError("sensors.ideal: true needs the true plant state, which only hil "
                          "simulate has; a device reports encoder and tacho counts")
@@ -150,7 +152,8 @@ def execute(cfg: Config, url: str, open_backend: Callable[[], Backend], args,
         if replacing:
             opening.result()  # raises what opening raised; nothing written yet
         if record:
-            rec, claim = open_run_recording(cfg, command, url, args.output, force, live=live)
+            rec, claim = open_run_recording(cfg, command, url, args.output, force, live=live,
+                                            live_changes=allow_changes)
             path = claim.path
             print_live(rec, command)
     except BaseException:

@@ -11,6 +11,7 @@ from hil.commands.common import (
     add_live_args,
     add_record_args,
     add_report_args,
+    live_changes_from_args,
     live_from_args,
     load_from_args,
     print_live,
@@ -65,10 +66,11 @@ def run(args) -> int:
     cfg = load_from_args(args)
     windows = windows_from_args(args)
     live = live_from_args(args)
+    allow_changes = live_changes_from_args(args)
     rec = path = None
     if not args.no_record:
         rec, claim = open_run_recording(cfg, "simulate", "inproc (no protocol)", args.output,
-                                        args.force, live=live)
+                                        args.force, live=live, live_changes=allow_changes)
         path = claim.path
         print_live(rec, "simulate")
     period_ns = round(cfg.sample_time_s * 1e9)

@@ -18,12 +18,23 @@ Parameters capability) caps the messages per second of each per-tick topic; 0, t
 publishes every tick. The protocol has no per-subscription rate, so the cap is the server's,
 for every client. Events are never decimated.
 
+Live inputs (``--allow-live-changes``, :class:`LiveInputs`): the keys a run lets clients
+change are parameters too, and a client may also publish ``{"key", "value"}`` JSON on a
+channel it advertises (topic :data:`CHANGES_TOPIC`). Each is validated here, in the writer
+process, by the run's validator, and an accepted one goes to the loop over a small pipe the
+loop polls; a refused one is recorded as an event, and told to the clients as a status.
+
 ``foxglove-sdk`` is an optional dependency (the ``live`` extra): it is imported only here, when
 a server starts.
 """
 
 from __future__ import annotations
 
+import json
+import os
+import threading
+import time
+from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -31,8 +42,9 @@ from typing import Any
 from hil.errors import UsageError
 from hil.recording.schema import RING_HEADER, TopicLayout
 
-__all__ = ["BACKLOG", "DEFAULT_HOST", "DEFAULT_PORT", "RATE_PARAMETER", "ChannelSpec",
-           "LiveServer", "RingPublisher", "layout_channel", "parse_address"]
+__all__ = ["BACKLOG", "CHANGES_TOPIC", "DEFAULT_HOST", "DEFAULT_PORT", "RATE_PARAMETER",
+           "ChannelSpec", "LiveInputs", "LiveServer", "RingPublisher", "layout_channel",
+           "parse_address"]
 
 DEFAULT_HOST = "127.0.0.1"
 """Address the server binds to unless another is given: this machine only."""
@@ -43,6 +55,91 @@ RATE_PARAMETER = "live.rate_hz"
 BACKLOG = 1024
 """Messages queued per client before its oldest data messages are dropped (about 0.5 s of
 the two per-tick topics at 1 kHz)."""
+CHANGES_TOPIC = "/hil/set"
+"""Topic of a client channel whose JSON messages ``{"key": ..., "value": ...}`` are changes."""
+CHANGES_PER_S = 20
+"""Changes taken per second, from all clients; more are refused (one event a second says
+how many), so a flood costs the writer at most this many validations a second."""
+
+
+class LiveInputs:
+    """Client changes, in the writer process: validated, handed to the loop, refusals logged.
+
+    Parameters
+    ----------
+    validator : object or None
+        The run's (``hil.live_changes.ChangeValidator``, unpickled from the setup):
+        ``parameters() -> {key: value}``, ``validate(key, value) -> value`` (raises with
+        the reason), ``accept()``. ``None``: the run does not allow live changes, and every
+        change is refused.
+    fd : int or None
+        Write end (non-blocking) of the pipe the loop polls; a change that does not fit is
+        refused (the loop has not taken the earlier ones).
+
+    Called from the SDK's threads; :attr:`events` is what the writer records on ``/events``
+    (``(log_time_ns, level, name, message)``), drained by its main thread.
+    """
+
+    def __init__(self, validator: Any, fd: int | None):
+        self.validator = validator
+        self.fd = fd
+        self.events: deque[tuple[int, int, str, str]] = deque(maxlen=1024)
+        self._lock = threading.Lock()
+        self._second = 0
+        self._count = 0
+        self._flood = 0
+        self.accepted = 0
+
+    def parameters(self) -> dict[str, Any]:
+        if self.validator is None:
+            return {}
+        with self._lock:
+            return self.validator.parameters()
+
+    def change(self, key: str, value: Any, client: str) -> str | None:
+        """Validate and hand over one change; the reason it was refused, or ``None``."""
+        now = time.time_ns()
+        with self._lock:
+            second = now // 1_000_000_000
+            if second != self._second:
+                if self._flood > 1:
+                    self._log(now, 3, f"refused {self._flood - 1} more changes in one second: "
+                              f"at most {CHANGES_PER_S} a second are taken")
+                self._second, self._count, self._flood = second, 0, 0
+            self._count += 1
+            if self._count > CHANGES_PER_S:
+                reason = f"more than {CHANGES_PER_S} changes a second"
+                if not self._flood:  # the first is logged; the rest are counted
+                    self._log(now, 3, f"refused {key} = {value!r} (client {client}): {reason}"
+                              "; more of this second are counted, not logged")
+                self._flood += 1
+                return reason
+            reason = self._change(key, value, client)
+            if reason is not None:
+                self._log(now, 3, f"refused {key} = {value!r} (client {client}): {reason}")
+            return reason
+
+    def _change(self, key: str, value: Any, client: str) -> str | None:
+        if self.validator is None or self.fd is None:
+            return "live changes are off: start the run with --allow-live-changes"
+        try:
+            checked = self.validator.validate(key, value)
+        except Exception as exc:  # ConfigError: names the key and the value
+            return str(exc)
+        line = json.dumps({"key": key, "value": checked, "client": client},
+                          separators=(",", ":")).encode() + b"\n"
+        try:
+            os.write(self.fd, line)  # < PIPE_BUF: whole or not at all
+        except BlockingIOError:
+            return "the run has not taken the earlier changes yet; try again"
+        except OSError as exc:  # the loop has gone
+            return f"the run is not taking changes ({exc.strerror})"
+        self.validator.accept()
+        self.accepted += 1
+        return None
+
+    def _log(self, now: int, level: int, message: str) -> None:
+        self.events.append((now, level, "live_change_refused", message))
 
 
 @dataclass(frozen=True)
@@ -112,6 +209,9 @@ class LiveServer:
     playback : object, optional
         For ``hil view``: an object with ``time_range`` (first, last log time [ns]) and
         ``control(request) -> PlaybackState | None``; the server then offers playback control.
+    inputs : LiveInputs, optional
+        For a run: client changes (parameters, and messages on :data:`CHANGES_TOPIC`); a run
+        without ``--allow-live-changes`` passes one without a validator (refusing them all).
 
     Raises
     ------
@@ -120,7 +220,8 @@ class LiveServer:
     """
 
     def __init__(self, specs: Sequence[ChannelSpec], host: str = DEFAULT_HOST,
-                 port: int = DEFAULT_PORT, *, rate_hz: float = 0.0, playback: Any = None):
+                 port: int = DEFAULT_PORT, *, rate_hz: float = 0.0, playback: Any = None,
+                 inputs: LiveInputs | None = None):
         try:
             import foxglove
             from foxglove.websocket import Capability
@@ -144,11 +245,17 @@ class LiveServer:
         self._next_ns = [0] * len(self.specs)
         self.interval_ns = 0
         self.set_rate(rate_hz)
-        listener = _listener(self, playback)
+        self.inputs = inputs
+        listener = _listener(self, playback, inputs)
+        capabilities = [Capability.Parameters]
+        if inputs is not None and inputs.validator is not None:
+            capabilities.append(Capability.ClientPublish)
+        self.server = None
         try:
             self.server = foxglove.start_server(
                 name="trms-hil", host=host, port=port, context=self._context,
-                capabilities=[Capability.Parameters], server_listener=listener,
+                capabilities=capabilities, server_listener=listener,
+                supported_encodings=["json"],
                 playback_time_range=playback.time_range if playback is not None else None,
                 message_backlog_size=BACKLOG,
             )
@@ -198,17 +305,39 @@ class LiveServer:
             server.stop()
 
 
-def _listener(live: LiveServer, playback: Any):
-    """The server's callbacks: the ``live.rate_hz`` parameter, and playback for ``hil view``.
+def _parameter(name: str, value: Any):
+    from foxglove import Parameter, ParameterType
 
-    Called from the SDK's threads (with the GIL): they only set numbers. The other callbacks
+    if isinstance(value, list):
+        return Parameter(name, value=[float(v) for v in value], type=ParameterType.Float64Array)
+    if isinstance(value, bool | int | float):
+        return Parameter(name, value=float(value), type=ParameterType.Float64)
+    return Parameter(name, value=value)
+
+
+def _listener(live: LiveServer, playback: Any, inputs: LiveInputs | None):
+    """The server's callbacks: the ``live.rate_hz`` parameter, playback for ``hil view``, and
+    a run's live changes (:class:`LiveInputs`).
+
+    Called from the SDK's threads (with the GIL): the rate and playback only set numbers; a
+    change is validated here (a few ms), never in the loop's process. The other callbacks
     are :class:`foxglove.websocket.ServerListener`'s, which do nothing.
     """
-    from foxglove import Parameter, ParameterType
-    from foxglove.websocket import ServerListener
+    from foxglove.websocket import ServerListener, StatusLevel
+
+    channels: dict[tuple[int, int], str] = {}  # (client, client channel) -> topic
 
     def parameters() -> list:
-        return [Parameter(RATE_PARAMETER, value=float(live.rate_hz), type=ParameterType.Float64)]
+        out = [_parameter(RATE_PARAMETER, float(live.rate_hz))]
+        if inputs is not None:
+            out += [_parameter(k, v) for k, v in inputs.parameters().items()]
+        return out
+
+    def change(key: str, value: Any, client) -> None:
+        reason = inputs.change(key, value, str(client.id)) if inputs is not None else \
+            "this server takes no changes"
+        if reason is not None and live.server is not None:
+            live.server.publish_status(f"refused {key}: {reason}", StatusLevel.Warning)
 
     class Listener(ServerListener):
         def on_get_parameters(self, client, param_names, request_id=None) -> list:
@@ -221,7 +350,30 @@ def _listener(live: LiveServer, playback: Any):
                         live.set_rate(float(p.get_value() or 0.0))
                     except (TypeError, ValueError):
                         pass  # the value stays; the reply says which
+                elif inputs is not None:
+                    value = p.get_value()
+                    change(p.name, list(value) if isinstance(value, list | tuple) else value,
+                           client)
             return parameters()
+
+        def on_client_advertise(self, client, channel) -> None:
+            channels[(client.id, channel.id)] = channel.topic
+
+        def on_client_unadvertise(self, client, client_channel_id) -> None:
+            channels.pop((client.id, client_channel_id), None)
+
+        def on_message_data(self, client, client_channel_id, data) -> None:
+            if channels.get((client.id, client_channel_id)) != CHANGES_TOPIC or inputs is None:
+                return
+            try:
+                msg = json.loads(bytes(data))
+                key, value = msg["key"], msg["value"]
+            except (ValueError, KeyError, TypeError):
+                inputs.events.append((time.time_ns(), 3, "live_change_refused",
+                                      f"a message on {CHANGES_TOPIC} (client {client.id}) that "
+                                      'is not JSON {"key": ..., "value": ...}'))
+                return
+            change(str(key), value, client)
 
         def on_playback_control_request(self, request):
             return playback.control(request) if playback is not None else None

@@ -96,6 +96,9 @@ class Recorder:
         self._ring_size = len(link.ring)
         self._notify_fd = link.notify_fd
         self._ack_fd = link.ack_fd
+        self.changes_fd = link.changes_fd
+        """Read end (non-blocking) of the pipe the writer sends accepted live changes on, or
+        ``None`` (``hil.live_changes.ChangePoller`` reads it)."""
         self._process = link.process
         self._handoff_period_ns = handoff_period_ns
         self._batch_bytes = batch_bytes
@@ -130,6 +133,7 @@ class Recorder:
         fsync: bool = True,
         start_timeout_s: float = 30.0,
         live: tuple[str, int] | None = None,
+        live_changes: Any = None,
     ) -> Recorder:
         """Create the MCAP file, start its writer process and return the recorder.
 
@@ -161,6 +165,10 @@ class Recorder:
             ``(host, port)``: the writer process also serves every message to Foxglove
             clients there (``docs/live.md``; port 0 lets the system choose, see
             :attr:`live_url`). Needs foxglove-sdk.
+        live_changes : object, optional
+            With ``live``: the validator of the changes clients may make (pickled to the
+            writer, see :class:`hil.recording.live.LiveInputs`); accepted ones arrive on
+            :attr:`changes_fd`. ``None``: the server refuses changes.
 
         Raises
         ------
@@ -180,7 +188,8 @@ class Recorder:
         _check_ring_bytes(ring_bytes, layouts)
         setup = writer_setup(layouts, meta, attachments, chunk_period_s=chunk_period_s,
                              handoff_period_s=handoff_period_s, ring_bytes=ring_bytes,
-                             fsync=fsync, live=live)
+                             fsync=fsync, live=live,
+                             live_changes=live_changes if live else None)
         path = Path(path)
         created = not os.path.lexists(path)
         out = _create_file(path, overwrite)
@@ -462,7 +471,9 @@ class Recorder:
         if self._released:
             return True
         self._released = True
-        for fd in (self._notify_fd, self._ack_fd):
+        for fd in (self._notify_fd, self._ack_fd, self.changes_fd):
+            if fd is None:
+                continue
             try:
                 os.close(fd)
             except OSError:

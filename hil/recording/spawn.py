@@ -10,6 +10,8 @@ starts ``python -m hil.recording.writer`` with them.
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import mmap
 import os
 import pickle
@@ -52,12 +54,15 @@ class WriterLink:
         Read end of the ack pipe (non-blocking).
     process : subprocess.Popen
         The writer; its stdout (the status lines) is non-blocking.
+    changes_fd : int or None
+        Read end of the live changes' pipe (non-blocking), with live changes allowed.
     """
 
     ring: mmap.mmap
     notify_fd: int
     ack_fd: int
     process: subprocess.Popen[bytes]
+    changes_fd: int | None = None
 
 
 def check_metadata(metadata: Mapping[str, Mapping[str, str]]) -> dict[str, dict[str, str]]:
@@ -124,6 +129,7 @@ def writer_setup(
     ring_bytes: int,
     fsync: bool,
     live: tuple[str, int] | None = None,
+    live_changes: Any = None,
 ) -> dict[str, Any]:
     """What the writer process is sent: topics, metadata, attachments, chunk period, fsync,
     and the live view's address.
@@ -145,6 +151,10 @@ def writer_setup(
     live : (str, int), optional
         ``(host, port)``: the writer also serves the ticks to Foxglove there
         (:mod:`hil.recording.live`); ``None``: no live view.
+    live_changes : object, optional
+        With ``live``: the validator of live changes the writer's server takes
+        (``hil.live_changes.ChangeValidator``, pickled; :class:`hil.recording.live.LiveInputs`
+        says what it must do); ``None``: the server refuses changes.
     """
     open_ns = time.time_ns()
     return {
@@ -168,7 +178,8 @@ def writer_setup(
         "chunk_period_s": chunk_period_s,
         "fsync": fsync,
         "library": f"trms-hil/{hil.__version__}",
-        "live": {"host": live[0], "port": int(live[1]), "rate_hz": 0.0} if live else None,
+        "live": {"host": live[0], "port": int(live[1]), "rate_hz": 0.0,
+                 "changes": live_changes} if live else None,
     }
 
 
@@ -195,7 +206,13 @@ def start_writer(out_fd: int, ring_bytes: int, setup: dict[str, Any]) -> WriterL
     ring_fd = os.memfd_create("hil-recording-ring")
     notify_r, notify_w = os.pipe()
     ack_r, ack_w = os.pipe()
-    child_fds = (ring_fd, notify_r, ack_w, out_fd)
+    child_fds: tuple[int, ...] = (ring_fd, notify_r, ack_w, out_fd)
+    changes_r = None
+    if (setup.get("live") or {}).get("changes") is not None:
+        changes_r, changes_w = os.pipe()
+        with contextlib.suppress(OSError):  # the smallest pipe: a flood waits in 4 KiB
+            fcntl.fcntl(changes_w, fcntl.F_SETPIPE_SZ, CHANGES_PIPE_BYTES)
+        child_fds += (changes_w,)
     try:
         try:
             os.ftruncate(ring_fd, ring_bytes)
@@ -212,18 +229,26 @@ def start_writer(out_fd: int, ring_bytes: int, setup: dict[str, Any]) -> WriterL
     except BaseException:
         os.close(notify_w)
         os.close(ack_r)
+        if changes_r is not None:
+            os.close(changes_r)
         raise
     finally:
-        for fd in child_fds[:3]:
+        for fd in (*child_fds[:3], *child_fds[4:]):
             os.close(fd)
     os.set_blocking(notify_w, False)
     os.set_blocking(ack_r, False)
+    if changes_r is not None:
+        os.set_blocking(changes_r, False)
     assert process.stdout is not None
     os.set_blocking(process.stdout.fileno(), False)
-    return WriterLink(ring, notify_w, ack_r, process)
+    return WriterLink(ring, notify_w, ack_r, process, changes_r)
 
 
-def _spawn(fds: tuple[int, int, int, int], setup: dict[str, Any]) -> subprocess.Popen[bytes]:
+CHANGES_PIPE_BYTES = 4096
+"""Capacity of the live changes' pipe (writer -> loop): about 40 changes."""
+
+
+def _spawn(fds: tuple[int, ...], setup: dict[str, Any]) -> subprocess.Popen[bytes]:
     """Start ``python -m hil.recording.writer`` with our fds and send it the setup."""
     env = dict(os.environ)
     root = str(Path(hil.__file__).resolve().parent.parent)

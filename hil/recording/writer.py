@@ -109,14 +109,20 @@ def event_json(log_time_ns: int, payload: bytes | memoryview) -> bytes:
     for n in (n_name, n_message, n_file):
         texts.append(bytes(payload[start : start + n]).decode("utf-8", "replace"))
         start += n
+    return log_json(log_time_ns, level, texts[0], texts[1], texts[2], line)
+
+
+def log_json(log_time_ns: int, level: int, name: str, message: str, file: str = "",
+             line: int = 0) -> bytes:
+    """One foxglove.Log message as JSON."""
     sec, nsec = divmod(log_time_ns, 1_000_000_000)
     return json.dumps(
         {
             "timestamp": {"sec": sec, "nsec": nsec},
             "level": level,
-            "message": texts[1],
-            "name": texts[0],
-            "file": texts[2],
+            "message": message,
+            "name": name,
+            "file": file,
             "line": line,
         },
         separators=(",", ":"),
@@ -352,6 +358,13 @@ class _FileWriter:
                 out[index].append(records)
         return out
 
+    def add_event(self, log_time_ns: int, data: bytes) -> None:
+        """An event of the writer's own (a refused live change), as foxglove.Log JSON."""
+        if not self.pending_bytes and not self.pending[self.event_index]:
+            self.flush_due = time.monotonic() + self.chunk_period_s
+            self.first_log_time = log_time_ns
+        self.pending[self.event_index].append((log_time_ns, data))
+
     def flush(self) -> None:
         """Write the pending messages as one chunk, channel by channel, and sync the file."""
         records = self._records()
@@ -435,7 +448,8 @@ def run(ring_fd: int, notify_fd: int, ack_fd: int, out: _RawFile, setup: dict[st
     """Serve one recording until the loop closes it or goes away, then finalise the file.
 
     ``live`` (a :class:`hil.recording.live.RingPublisher`, for ``--live``) gets each batch
-    before the file does: a client sees a tick as soon as it is handed over.
+    before the file does: a client sees a tick as soon as it is handed over. The events of its
+    inputs (refused live changes) go to the file and the clients as they come.
     """
     ring = mmap.mmap(ring_fd, 0, flags=mmap.MAP_SHARED)
     size = len(ring)
@@ -445,8 +459,14 @@ def run(ring_fd: int, notify_fd: int, ack_fd: int, out: _RawFile, setup: dict[st
     end = {"end_reason": "recorder vanished (its process died?)", "dropped_messages": "unknown"}
     leftover = b""
     running = True
+    inputs = getattr(getattr(live, "server", None), "inputs", None)
     while running:
-        timeout = max(0.0, file.flush_due - time.monotonic()) if file.pending_bytes else None
+        if inputs is not None and inputs.events:
+            live = _own_events(live, file, inputs)
+        pending = file.pending_bytes or file.pending[file.event_index]
+        timeout = max(0.0, file.flush_due - time.monotonic()) if pending else None
+        if inputs is not None:
+            timeout = 0.05 if timeout is None else min(timeout, 0.05)
         readable, _, _ = select.select([notify_fd], [], [], timeout)
         if readable:
             data = os.read(notify_fd, 64 * NOTIFY.size)
@@ -467,12 +487,29 @@ def run(ring_fd: int, notify_fd: int, ack_fd: int, out: _RawFile, setup: dict[st
                 file.add_batch(batch)
                 if acks_open:
                     acks_open = _ack(ack_fd, stop)
-        if file.pending_bytes and (
+        if (file.pending_bytes or file.pending[file.event_index]) and (
             time.monotonic() >= file.flush_due or file.pending_bytes >= MAX_PENDING_BYTES
         ):
             file.flush()
+    if inputs is not None and inputs.events:
+        _own_events(live, file, inputs)
     file.finish(end)
     ring.close()
+
+
+def _own_events(live: Any, file: _FileWriter, inputs: Any) -> Any:
+    """The writer's own events (refused live changes): to the file, and to the clients."""
+    while inputs.events:
+        log_time, level, name, message = inputs.events.popleft()
+        data = log_json(log_time, level, name, message, "hil/recording/live.py")
+        file.add_event(log_time, data)
+        if live is not None:
+            try:
+                live.server.log(live.event_index, data, log_time)
+            except Exception as exc:  # the live view must never cost the recording
+                print(f"hil recording writer: live view stopped: {exc!r}", file=sys.stderr)
+                live = None
+    return live
 
 
 def _publish(live: Any, batch: bytes) -> Any:
@@ -485,19 +522,31 @@ def _publish(live: Any, batch: bytes) -> Any:
     return live
 
 
-def start_live(setup: dict[str, Any]) -> Any:
+def start_live(setup: dict[str, Any], changes_fd: int | None = None) -> Any:
     """The live view's server and publisher, if the setup asks for one (``setup["live"]``:
-    host, port, rate_hz); ``None`` otherwise. Raises UsageError if it cannot serve."""
+    host, port, rate_hz, and ``changes``: the run's validator of live changes or ``None``);
+    ``None`` otherwise. ``changes_fd``: the pipe accepted changes go to the loop on. Raises
+    UsageError if it cannot serve."""
     options = setup.get("live")
     if not options:
         return None
-    from hil.recording.live import ChannelSpec, LiveServer, RingPublisher, layout_channel
+    from hil.recording.live import (
+        ChannelSpec,
+        LiveInputs,
+        LiveServer,
+        RingPublisher,
+        layout_channel,
+    )
 
     specs = [layout_channel(TopicLayout.build(topic, fields)) for topic, fields in setup["topics"]]
     specs.append(ChannelSpec(EVENTS_TOPIC, "foxglove.Log", "jsonschema",
                              json.dumps(FOXGLOVE_LOG_SCHEMA).encode(), "json", per_tick=False))
+    validator = options.get("changes")
+    if changes_fd is not None:
+        os.set_blocking(changes_fd, False)
+    inputs = LiveInputs(validator, changes_fd if validator is not None else None)
     server = LiveServer(specs, options["host"], options["port"],
-                        rate_hz=options.get("rate_hz", 0.0))
+                        rate_hz=options.get("rate_hz", 0.0), inputs=inputs)
     return RingPublisher(server, len(specs) - 1, event_json)
 
 
@@ -513,15 +562,16 @@ def _ack(fd: int, offset: int) -> bool:
 
 
 def main(argv: list[str]) -> int:
-    """Entry point of ``python -m hil.recording.writer RING NOTIFY ACK OUT`` (fd numbers)."""
+    """Entry point of ``python -m hil.recording.writer RING NOTIFY ACK OUT [CHANGES]`` (fd
+    numbers; CHANGES: the write end of the live changes' pipe, with ``--allow-live-changes``)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     os.nice(10)
-    ring_fd, notify_fd, ack_fd, out_fd = (int(a) for a in argv)
-    setup = pickle.load(sys.stdin.buffer)
+    ring_fd, notify_fd, ack_fd, out_fd, *changes = (int(a) for a in argv)
+    setup = pickle.load(sys.stdin.buffer)  # a live changes' validator imports its module
     out = _RawFile(out_fd)
     try:
-        live = start_live(setup)
+        live = start_live(setup, changes[0] if changes else None)
     except Exception as exc:  # UsageError: the address is in use, or foxglove-sdk is missing
         out.close()
         sys.stdout.write(json.dumps({LIVE_FAILURE: str(exc)}) + "\n")
