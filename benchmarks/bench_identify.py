@@ -8,9 +8,11 @@ the fit's time (median, max; seconds of one core). Not a speed benchmark: it tak
 minutes.
 
 ``identify_tail_case``: the controller-science issue's mismatched tail (slope near 0 V a
-quarter of the preset's): the experiments recorded on it, fitted, and paper_sim1 run with the
-fitted preset as the controller's model on that rig, against the nominal plant's result and
-the unfitted model's (max |e| over [50, 60) s, deg).
+quarter of the preset's): the experiments recorded on it, fitted, the paper's law tuned on the
+fitted preset (``hil tune dobc --budget 100 --set plant.preset=FITTED``), and paper_sim1 run
+with the fitted preset as the controller's model on that rig, with the paper's and the tuned
+gains, against the nominal plant's result and the unfitted model's (max |e| over [50, 60) s,
+deg). About four minutes.
 """
 
 from __future__ import annotations
@@ -65,6 +67,10 @@ def _sim1(sets: list[str]) -> list[float]:
 
 
 def identify_tail_case() -> dict:
+    import contextlib
+    import io
+    import json
+
     from benchmarks.identify_trials import record
     from hil.cli import main
 
@@ -72,12 +78,27 @@ def identify_tail_case() -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         paths = record(TAIL, Path(tmp))
         preset = Path(tmp) / "fitted.yaml"
-        code = main(["identify", *paths, "-o", str(preset), "--json"])
+        out = io.StringIO()
+        with contextlib.redirect_stdout(out):
+            code = main(["identify", *paths, "-o", str(preset), "--json"])
         if code != 0:
             raise RuntimeError(f"hil identify failed: exit {code}")
-        fitted = _sim1([f"plant.preset={preset}", *truth])
-    return {"nominal_plant": _sim1([]), "tail_case_model_unfitted": _sim1(truth),
-            "tail_case_model_fitted": fitted}
+        fit = {p["key"]: p["value"] for p in json.loads(out.getvalue())["parameters"]}
+        model = f"plant.preset={preset}"
+        out = io.StringIO()
+        with contextlib.redirect_stdout(out):
+            code = main(["tune", "dobc", "--budget", "100", "--jobs", "1", "--set", model,
+                         "--json"])
+        if code != 0:
+            raise RuntimeError(f"hil tune failed: exit {code}")
+        gains = list(json.loads(out.getvalue())["ranking"][0]["overrides"])
+        return {"fitted_tail": {k: round(fit[k], 5) for k in ("tail.a", "tail.b_pos",
+                                                             "tail.b_neg")},
+                "nominal_plant": _sim1([]), "tail_case_model_unfitted": _sim1(truth),
+                "tail_case_model_fitted": _sim1([model, *truth]),
+                "tail_case_model_fitted_gains_tuned_on_it": _sim1([model, *truth, *gains]),
+                "fitted_model_itself_gains_tuned_on_it": _sim1([model, *gains]),
+                "tuned_gains": gains}
 
 
 BENCHMARKS = {"identify_recovery": identify_recovery, "identify_tail_case": identify_tail_case}
