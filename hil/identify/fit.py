@@ -14,11 +14,12 @@ sqrt 12), and the tachos over the ticks of the same segments, each over its nois
 from the recording's own sample-to-sample differences). Both at every ``step``-th tick.
 
 What the data cannot tell: a parameter whose Jacobian column is zero at the start (its
-input range never visited: a branch of a rotor map, say) is *not excited*; after the fit, a
-parameter whose 95 % interval is wider than ``max_relative_ci`` of its value, or that belongs
-to a near-null direction of the normal matrix (a combination the data does not see), is *not
-determined*. Neither is returned as a number: they are held at their starting values, and
-the rest is fitted again without them.
+input range never visited: a branch of a rotor map, say) is *not excited*. After the fit, a
+near-null direction of the normal matrix (a combination the data does not see) holds one of
+its members, the largest part of it, so that the others are found relative to it; without
+such a direction, a parameter whose 95 % interval is wider than ``max_relative_ci`` of its
+value is *not determined*. None of these is returned as a number: each is held at its
+starting value, and the rest is fitted again without it.
 """
 
 from __future__ import annotations
