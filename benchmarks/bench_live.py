@@ -7,7 +7,9 @@
 * ``live_loop_impact``: the same measures with and without a client, in one run of the
   benchmark: ``record_us_per_tick`` (µs the recording hook adds to a real-time loop, as
   ``bench_recording.record_us_per_tick``, here with the live server in the writer process)
-  and a real-time ``hil dry-run --live``'s missed ticks and lateness.
+  and a real-time ``hil dry-run --live``'s missed ticks and lateness; and the same without a
+  client with ``--allow-live-changes`` (``changes``: the loop polls the changes' pipe every
+  10 ms), and what applying a change costs the loop (``apply_us``: a reference, a gain).
 """
 
 from __future__ import annotations
@@ -98,7 +100,7 @@ def live_latency_ms() -> dict:
             "realtime_factor": round(report["realtime_factor"], 3)}
 
 
-def _record_us_per_tick(watch: bool, seconds: int = 15) -> dict:
+def _record_us_per_tick(watch: bool, seconds: int = 15, changes: bool = False) -> dict:
     # The dry run's watchdog and lost-sample limit (hil/commands/dry_run.py): on the shared VM
     # the rig's 20 ms ends a rehearsal at random.
     cfg = load_config(CONFIG, [f"scenario.duration_s={seconds}", "runtime.watchdog_ms=100",
@@ -107,7 +109,7 @@ def _record_us_per_tick(watch: bool, seconds: int = 15) -> dict:
     client = None
     with tempfile.TemporaryDirectory() as d:
         rec, _ = open_run_recording(cfg, "bench", "inproc free-run", Path(d) / "rt.mcap",
-                                    live=("127.0.0.1", 0))
+                                    live=("127.0.0.1", 0), live_changes=changes)
         try:
             if watch:
                 client = _client(rec.live_url)
@@ -138,11 +140,11 @@ def _record_us_per_tick(watch: bool, seconds: int = 15) -> dict:
     return out
 
 
-def _dry_run(watch: bool, seconds: int = 15) -> dict:
+def _dry_run(watch: bool, seconds: int = 15, changes: bool = False) -> dict:
     with tempfile.TemporaryDirectory() as d:
         report, seen = _watched_run(["dry-run", CONFIG, "--set",
-                                     f"scenario.duration_s={seconds}", "-o", f"{d}/dry.mcap"],
-                                    watch)
+                                     f"scenario.duration_s={seconds}", "-o", f"{d}/dry.mcap",
+                                     *(["--allow-live-changes"] if changes else [])], watch)
     t = report["timing"]
     out = {k: t[k] for k in ("missed_ticks", "lateness_us_p50", "lateness_us_p99",
                              "lateness_us_p999", "compute_us_p50", "compute_us_p99")}
@@ -153,15 +155,39 @@ def _dry_run(watch: bool, seconds: int = 15) -> dict:
     return out
 
 
+def _apply_us(n: int = 200) -> dict:
+    """µs the loop spends applying one change (``hil.live_changes.apply_change``), median of
+    ``n``: a reference (a new Constant) and a gain (the controller's tick function built with
+    it, its state kept)."""
+    import statistics
+
+    from hil.live_changes import apply_change
+    from hil.pipeline import ControlPipeline
+
+    pipe = ControlPipeline(load_config(CONFIG))
+    out = {}
+    for key, values in (("scenario.reference.yaw_deg", (10.0, 20.0)),
+                        ("controller.gamma", (50.0, 60.0))):
+        spent = []
+        for i in range(n):
+            t0 = time.perf_counter_ns()
+            apply_change(pipe, key, values[i % 2])
+            spent.append(time.perf_counter_ns() - t0)
+        out[key] = round(statistics.median(spent) / 1e3, 1)
+    return out
+
+
 def live_loop_impact(repeats: int = 2) -> dict:
-    """Without and with a client, alternating, ``repeats`` times each: the shared machine's
-    load drifts over a minute, so one pair alone says little."""
-    out: dict = {"record_us_per_tick": {"no_client": [], "client": []},
-                 "dry_run": {"no_client": [], "client": []}}
+    """Without and with a client, and with live changes allowed (no client), alternating,
+    ``repeats`` times each: the shared machine's load drifts over a minute, so one pair alone
+    says little."""
+    variants = (("no_client", False, False), ("client", True, False), ("changes", False, True))
+    out: dict = {"record_us_per_tick": {k: [] for k, _, _ in variants},
+                 "dry_run": {k: [] for k, _, _ in variants}, "apply_us": _apply_us()}
     for _ in range(repeats):
-        for watch, key in ((False, "no_client"), (True, "client")):
-            out["record_us_per_tick"][key].append(_record_us_per_tick(watch))
-            out["dry_run"][key].append(_dry_run(watch))
+        for key, watch, changes in variants:
+            out["record_us_per_tick"][key].append(_record_us_per_tick(watch, changes=changes))
+            out["dry_run"][key].append(_dry_run(watch, changes=changes))
     return out
 
 
