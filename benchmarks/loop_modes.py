@@ -2,7 +2,7 @@
 
 One tick of ``hil simulate``'s loop (the true plant's RK4 step with the scenario's loss of
 effectiveness, the state estimator fed the unquantised angles and tacho speeds, the
-controller, the one-tick command delay) is a map ``z_{k+1} = Phi(z_k)`` of 32 states; this
+controller, the one-tick command delay) is a map ``z_{k+1} = Phi(z_k)`` of 40 states; this
 runs it to the equilibrium from the scenario's initial state, differentiates it by central
 differences and prints the least-damped oscillatory mode of each axis as ``s = ln(z) / Ts``.
 The estimator's dead band is set to 0 (it is not differentiable); with ``sensors.ideal`` the
@@ -41,12 +41,14 @@ def loop_map(cfgfile: str, sets: list[str], est_sets: list[str], loe: float = 0.
 
     def pack(px, es, cs, mv):
         return np.array(list(px) + es.x + es.d + es.u_prev + cs.vf[0] + cs.vf[1] + cs.eps[0]
-                        + cs.eps[1] + cs.eps[2] + cs.xi[1] + cs.delta[1] + list(mv))
+                        + cs.eps[1] + cs.eps[2] + cs.xi[1] + cs.delta[1] + list(mv) + es.theta
+                        + es.filt[0] + es.filt[1])
 
     def tick(z):
         z = [float(v) for v in z]
         es = est.initial_state()
         es.started, es.x, es.d, es.u_prev = True, z[6:12], z[12:14], z[14:16]
+        es.theta, es.filt = z[32:34], [z[34:37], z[37:40]]
         cs = ctl.initial_state()
         cs.started = True
         cs.vf, cs.eps = [z[16:18], z[18:20]], [z[20:22], z[22:24], z[24:26]]
@@ -75,7 +77,7 @@ def modes(cfgfile: str, sets: list[str], est_sets: list[str] = (), seconds: floa
         dz = np.zeros(n)
         dz[i] = 1e-7 * max(1.0, abs(z[i]))
         J[:, i] = (tick(z + dz) - tick(z - dz)) / (2 * dz[i])
-    keep = [i for i in range(n) if not (ideal and 6 <= i < 16)]
+    keep = [i for i in range(n) if not (ideal and (6 <= i < 16 or i >= 32))]  # no estimator
     lam, V = np.linalg.eig(J[np.ix_(keep, keep)])
     out = []
     with np.errstate(divide="ignore", invalid="ignore"):

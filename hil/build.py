@@ -273,7 +273,23 @@ def estimator(cfg: Config) -> TrmsEstimator:
                          (p.tail.time_constant_s, p.main.time_constant_s),
                          (p.tail.speed_gain, p.main.speed_gain),
                          deadband_rad=e["deadband_counts"] * 2 * math.pi
-                         / cfg["sensors.encoder_counts_per_rev"])
+                         / cfg["sensors.encoder_counts_per_rev"],
+                         thrust_accel=thrust_accel(p),
+                         thrust_gain_rate=tuple(e["thrust_gain_rate"]))
+
+
+def thrust_accel(p):
+    """``x -> (g1 rho1)``: the beam accelerations (rad/s^2) the nominal model's rotor thrusts
+    give (eq. 72's ``g1(x) rho1(x3)``), which the estimator's thrust-gain estimate scales."""
+    _, s2, s3 = trms_steps(p, TrmsGains())
+    g1, rho1 = s2.g, s3.y
+
+    def b(x):
+        g = g1(0.0, x, None, p)
+        r = rho1(x)
+        return g[0] * r[0], g[1] * r[1]
+
+    return b
 
 
 def rig_map(cfg: Config, truth: bool = False) -> RigMap:

@@ -15,6 +15,15 @@ measured). Design, chosen by measurement (docs/controller.md):
   input (the device reports it in every sample), and corrected towards the tacho reading
   ``omega / k_omega`` with a slow gain ``tacho_blend_per_s`` so that a wrong ``T`` cannot
   make the estimate drift away.
+- **Thrust gain** (``thrust_gain_rate``, on for the tail by default): the prediction scales the
+  model's thrust acceleration ``b = g1(x) rho1(x3)`` of each rotor by an estimated
+  ``1 + theta`` (the true map's slope over the model's, in ``THRUST_GAIN_RANGE``), learnt by a
+  gradient step on what the axis observer had to add to the prediction,
+  ``theta += rate Ts b_f (d + K1 nu / Ts)``, ``b_f`` the regressor ``b`` through the
+  observer's own error dynamics (what ``d + K1 nu / Ts`` would be for an acceleration error
+  ``b``). A thrust-map error is a disturbance proportional to the loop's own thrust; the
+  constant ``d`` can follow it only at the observer's bandwidth, ``theta`` follows it as fast
+  as the rotor state moves (docs/controller.md, *Robustness: the tail-map case*).
 
 Pure: ``update`` takes the measurements and returns the estimate; all that changes is in the
 ``EstimatorState`` record. ``predict`` may run the model part of the next ``update`` early
@@ -29,7 +38,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["EstimatorState", "TrmsEstimator", "observer_gain"]
+__all__ = ["EstimatorState", "TrmsEstimator", "observer_gain", "THRUST_GAIN_RANGE"]
+
+THRUST_GAIN_RANGE = (0.1, 2.0)
+"""The range of the estimated thrust-gain ratio ``1 + theta`` (projection of the gradient)."""
 
 
 def observer_gain(Ts: float, bandwidth_rad_s: float) -> tuple[float, float, float]:
@@ -61,10 +73,21 @@ class EstimatorState:
     predicted: tuple[float, ...] | None = None
     """One tick ahead of ``x`` with ``u_prev`` (``TrmsEstimator.predict``), until the next
     sample folds it in: ``(yaw, pitch, yaw_rate, pitch_rate, u_tail, u_main)``."""
+    theta: list[float] = field(default_factory=lambda: [0.0, 0.0])
+    """Estimated relative thrust-gain error of each rotor: the true thrust is ``1 + theta``
+    times the model's (``thrust_gain_rate``; 0 where it is off)."""
+    filt: list[list[float]] = field(
+        default_factory=lambda: [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    """Per axis the observer's error dynamics ``(angle, rate, d)`` driven by ``b``: the
+    regressor filtered as the observer filters an acceleration error."""
+    b: list[float] = field(default_factory=lambda: [0.0, 0.0])
+    """The model's thrust accelerations ``g1 rho1`` (rad/s^2) at the state the last
+    prediction started from (with ``thrust_gain_rate`` only)."""
 
     def copy(self) -> EstimatorState:
         return EstimatorState(list(self.x), list(self.d), list(self.u_prev), self.started,
-                              self.predicted)
+                              self.predicted, list(self.theta), [list(r) for r in self.filt],
+                              list(self.b))
 
 
 class TrmsEstimator:
@@ -84,12 +107,27 @@ class TrmsEstimator:
         Rotor lags ``(T_tr, T_mr)`` (s).
     speed_gains : (float, float)
         Rotor speed per volt ``(k_tail, k_main)`` (rad/s/V), to read the tacho as a voltage.
+    deadband_rad : float
+        Innovation dead band (rad).
+    thrust_accel : callable ``(x) -> (b_yaw, b_pitch)``, optional
+        The model's thrust accelerations ``g1(x) rho1(x3)`` (rad/s^2); needed with a
+        ``thrust_gain_rate``.
+    thrust_gain_rate : (float, float)
+        Adaptation rate of the thrust-gain estimate per rotor (tail, main; s^3/rad^2); 0 off.
     """
 
     def __init__(self, accel: Callable, sample_time_s: float, bandwidth_rad_s: float,
                  tacho_blend_per_s: float, time_constants_s: tuple[float, float],
-                 speed_gains: tuple[float, float], deadband_rad: float = 0.0):
+                 speed_gains: tuple[float, float], deadband_rad: float = 0.0,
+                 thrust_accel: Callable | None = None,
+                 thrust_gain_rate: tuple[float, float] = (0.0, 0.0)):
         self.accel = accel
+        self.thrust_accel = thrust_accel
+        self.adapt = any(thrust_gain_rate)
+        if self.adapt and thrust_accel is None:
+            raise ValueError("a thrust_gain_rate needs thrust_accel")
+        self._grts = tuple(float(g) * sample_time_s for g in thrust_gain_rate)
+        self._theta_lo, self._theta_hi = (r - 1.0 for r in THRUST_GAIN_RANGE)
         self.deadband = deadband_rad
         self.Ts = sample_time_s
         self.K = observer_gain(sample_time_s, bandwidth_rad_s)
@@ -110,10 +148,17 @@ class TrmsEstimator:
         arithmetic, so the estimates are the same either way.
         """
         if st.started and st.predicted is None:
-            st.predicted = self._predict(st.x, st.d, st.u_prev)
+            st.predicted = self._predict(st, st.x, st.u_prev)
 
-    def _predict(self, x: list[float], d: list[float], u) -> tuple[float, ...]:
+    def _predict(self, st: EstimatorState, x: list[float], u) -> tuple[float, ...]:
         a_h, a_v = self.accel(x, u)
+        d = st.d
+        if self.adapt:
+            b = st.b
+            b[0], b[1] = self.thrust_accel(x)
+            th = st.theta
+            a_h += th[0] * b[0]
+            a_v += th[1] * b[1]
         Ts = self.Ts
         ar_t, ar_m = self._ar
         tot_h, tot_v = a_h + d[0], a_v + d[1]
@@ -141,13 +186,13 @@ class TrmsEstimator:
         else:
             pred = st.predicted
             if pred is None:
-                pred = self._predict(x, st.d, st.u_prev)
+                pred = self._predict(st, x, st.u_prev)
             if steps > 1:
                 # Open-loop over the lost ticks, then one more prediction to this sample.
                 x[:] = pred
                 for _ in range(steps - 2):
-                    x[:] = self._predict(x, st.d, u_in_effect)
-                pred = self._predict(x, st.d, u_in_effect)
+                    x[:] = self._predict(st, x, u_in_effect)
+                pred = self._predict(st, x, u_in_effect)
             k0, k1, k2 = self.K
             d = st.d
             lr = self._lr
@@ -161,12 +206,34 @@ class TrmsEstimator:
             x[0] = ang_h + k0 * nu
             x[2] = rate_h + k1 * nu
             d[0] += k2 * nu
+            nu_h = nu
             nu = pitch - ang_v
             if db:
                 nu = nu - db if nu > db else (nu + db if nu < -db else 0.0)
             x[1] = ang_v + k0 * nu
             x[3] = rate_v + k1 * nu
             d[1] += k2 * nu
+            if self.adapt:
+                # The gradient step on what the observer added to the prediction (its d and
+                # this tick's rate correction, as accelerations) against the regressor as the
+                # observer sees it (its error dynamics driven by b: the same filter on both,
+                # so that their product does not change sign above the bandwidth), projected
+                # on the range.
+                th, b, grts, Ts, f = st.theta, st.b, self._grts, self.Ts, st.filt
+                lo, hi = self._theta_lo, self._theta_hi
+                bf = [0.0, 0.0]
+                for j in (0, 1):
+                    ea, er, dv = f[j]
+                    w = b[j] - dv
+                    pa = ea + Ts * er + 0.5 * Ts * Ts * w
+                    pr = er + Ts * w
+                    dv = dv + k2 * pa
+                    f[j] = [pa - k0 * pa, pr - k1 * pa, dv]
+                    bf[j] = dv + k1 * pa / Ts
+                t = th[0] + grts[0] * bf[0] * (d[0] + k1 * nu_h / Ts)
+                th[0] = lo if t < lo else (hi if t > hi else t)
+                t = th[1] + grts[1] * bf[1] * (d[1] + k1 * nu / Ts)
+                th[1] = lo if t < lo else (hi if t > hi else t)
         st.predicted = None
         st.u_prev = [u_in_effect[0], u_in_effect[1]]
         return list(x)

@@ -67,6 +67,13 @@ def load_recording(path: str, overrides=()) -> tuple[object, Config, list[str]]:
             raise ConfigError(str(path), f"the {topic} topic's schema lacks "
                               f"{', '.join(lacking[:4])}{'…' if len(lacking) > 4 else ''} "
                               "(damaged, or not written by trms-hil)")
+    for dotted, value in BEFORE_THE_KEY.items():
+        *parents, key = dotted.split(".")
+        node = data
+        for part in parents:
+            node = node.get(part) if isinstance(node, dict) else None
+        if isinstance(node, dict) and key not in node:
+            node[key] = value
     cfg = load_config(data=data, overrides=overrides)
     gaps = missing_ticks(rec)
     if gaps:
@@ -75,6 +82,12 @@ def load_recording(path: str, overrides=()) -> tuple[object, Config, list[str]]:
                      f"missing from the file (ticks {shown}{'…' if len(gaps) > 5 else ''}): "
                      "a damaged part")
     return rec, cfg, notes
+
+
+BEFORE_THE_KEY = {"estimator.thrust_gain_rate": [0.0, 0.0]}
+"""Keys added after recordings were made, with the value that reproduces what the code did
+before the key existed: a recording whose resolved config lacks the key (its section there)
+replays with it, not with today's default."""
 
 
 def missing_ticks(rec) -> list[tuple[int, int]]:

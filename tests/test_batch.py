@@ -246,7 +246,8 @@ def test_paper_sim1_points_agree_with_hil_simulate_tick_by_tick(exact):
     assert reps[7]["ticks"] < 6000 and reps[8]["ticks"] < 6000
     for r in reps[:7]:  # closed loop: from 60 deg yaw the error shrinks by two orders
         assert r["windows"][0]["yaw"]["max_abs_err_deg"] > 59.0
-        assert r["windows"][2]["yaw"]["max_abs_err_deg"] < 1.0
+        # (1.14 deg at most: the point with the 0.45 s tail lag; 0.97 before issue 15's fix)
+        assert r["windows"][2]["yaw"]["max_abs_err_deg"] < 1.2
         assert r["ticks"] == 6000
 
 
@@ -315,6 +316,10 @@ STRUCTURES = {
         "rig.enc_yaw.zero.kind=power_on", "rig.enc_yaw.zero.angle_deg=60"]),
     "polynomial true tail rotor": (SIM1, ["truth.tail.kind=polynomial",
                                           "truth.tail.coeffs=[-0.1, 0.58, 0.4, 0.0]"]),
+    "no thrust-gain estimate": (SIM1, ["estimator.thrust_gain_rate=0"]),
+    "thrust-gain estimate on both rotors, mismatched tail": (SIM1, [
+        "estimator.thrust_gain_rate=[3, 0.5]", "truth.tail.a=0.10", "truth.tail.b_pos=0.13",
+        "truth.tail.b_neg=0.13", "estimator.model=nominal"]),
 }
 """Code paths the paper_sim1 batch does not take, each a batch of three points that differ in
 numeric values (a gain, a seed, the true plant, the reference or the disturbance)."""
@@ -324,6 +329,8 @@ VARY = {
                            "scenario.reference.pitch.phase_rad=0.4"],
     "pitch load from rest": ["scenario.disturbances.0.torque_nm=-0.03",
                              "scenario.disturbances.0.from_s=0.25"],
+    "thrust-gain estimate on both rotors, mismatched tail": [
+        "estimator.thrust_gain_rate=[30, 0]", "estimator.thrust_gain_rate=[300, 2]"],
 }
 
 
@@ -369,11 +376,13 @@ def test_batch_key_separates_code_paths_only():
     base = load(SIM1)
     same = [load(SIM1, s) for s in ("controller.gamma=30", "truth.l_cb=0.3",
                                     "scenario.seed=3", "estimator.bandwidth_rad_s=7",
-                                    "scenario.disturbances.0.fraction=0.3")]
+                                    "scenario.disturbances.0.fraction=0.3",
+                                    "estimator.thrust_gain_rate=[2, 0]")]
     assert all(batch_key(c) == batch_key(base) for c in same)
     other = [load(SIM1, *s) for s in (
         ("controller.integrator=false",), ("sensors.ideal=true",), ("scenario.duration_s=30",),
         ("monitor.enabled=false",), ("estimator.model=nominal",),
+        ("estimator.thrust_gain_rate=0",),
         ("truth.tail.kind=polynomial", "truth.tail.coeffs=[0.2, 0.4, 0]"))]
     keys = {batch_key(c) for c in other}
     assert len(keys) == len(other) and batch_key(base) not in keys

@@ -212,3 +212,44 @@ def test_predicting_early_changes_no_estimate_and_lost_ticks_are_bridged(traject
         k += 1 + (int(rng.integers(1, 5)) if rng.random() < 0.05 else 0)
     assert early.predicted is not None and lazy.predicted is None
     assert worst < 0.02, worst  # rad/s: the rate estimate stays on the plant across gaps
+
+
+# --- the thrust-gain estimate ----------------------------------------------------------------
+
+TAIL = ["truth.tail.a=0.10", "truth.tail.b_pos=0.13", "truth.tail.b_neg=0.13"]
+
+
+def _theta(sets):
+    """The tail's estimated thrust-gain error every 5 s of paper_sim1."""
+    cfg = load_config(SIM1, list(sets))
+    seen = []
+
+    def on_tick(k, pipe, counts, mv, plant):
+        if k % 5000 == 4999:
+            seen.append(pipe.est_state.theta[0])
+
+    simulate(cfg, on_tick, None)
+    return seen
+
+
+def test_the_thrust_gain_estimate_learns_the_tail_maps_slope_and_stays_at_the_model():
+    """With a true tail map whose slope is a quarter of the model's at 0 V (about the model's
+    at +1 V: not a scaled model map), the tail's ratio ``1 + theta`` settles within 10 s at
+    about 0.6, what the transient from 60 deg excited, and stays there once the beam is
+    regulated (nothing excites it any more); on the nominal plant it stays at 1."""
+    tail, nominal = _theta(TAIL), _theta([])
+    assert all(-0.45 < t < -0.33 for t in tail[1:]), tail
+    assert max(tail[1:]) - min(tail[1:]) < 0.03, tail
+    assert all(abs(t) < 0.02 for t in nominal), nominal
+    assert _theta([*TAIL, "estimator.thrust_gain_rate=0"]) == [0.0] * 12
+
+
+def test_the_thrust_gain_estimate_is_projected_on_its_range():
+    est = build.estimator(load_config(SIM1, ["estimator.thrust_gain_rate=[1.0e+9, 1.0e+9]"]))
+    st_ = est.initial_state()
+    est.update(st_, 0.0, 0.0, 0.0, 0.0, (0.0, 0.0))
+    st_.x[4], st_.x[5] = 1.0, 2.0  # thrust on both rotors, then a large innovation
+    est.update(st_, 0.01, 0.01, 0.0, 0.0, (1.0, 2.0))
+    assert st_.theta == [1.0, 1.0]
+    est.update(st_, -0.5, -0.5, 0.0, 0.0, (1.0, 2.0))
+    assert st_.theta == pytest.approx([-0.9, -0.9])

@@ -43,7 +43,9 @@ def assert_found_in_time(r, sensor: str) -> None:
 @pytest.mark.parametrize("scenario, sensor, stuck_at_s, duration_s", [
     ("paper_sim2", "enc_yaw", 20.0, 23.0),     # tracking: the beam keeps being driven
     ("paper_sim2", "enc_pitch", 20.0, 27.0),
-    ("paper_sim1", "enc_yaw", 5.0, 12.0),      # regulation: the beam was still turning
+    # regulation: the beam was still turning (at 5 s, with issue 15's slow yaw observer, the
+    # beam has settled and a stuck yaw encoder lets it drift 3 deg at most in 7 s: no hazard)
+    ("paper_sim1", "enc_yaw", 4.0, 11.0),
     ("paper_sim1", "enc_pitch", 5.0, 7.0),
 ])
 def test_stuck_encoder_found_and_named_before_the_truth_is_15_deg_away(scenario, sensor,
@@ -99,7 +101,12 @@ def test_no_alarm_on_the_paper_scenarios(scenario):
     assert r.alarm is None, r.alarm
     assert max(r.peak.values()) < 1.0
     if scenario == "paper_sim1":
-        # The case a frozen-count check would get wrong: pitch stays on one count for > 20 s.
+        # The case a frozen-count check would get wrong: pitch stays on one count for > 20 s
+        # (with the design before issue 15's fix; with the fix 2.6 s at most, and no alarm).
+        longest[:], last[:], run[:] = [0, 0], [None, None], [0, 0]
+        old = cfg_of(scenario, "estimator.thrust_gain_rate=0", "controller.mu=20")
+        r = run_case(old, on_tick=freezes)
+        assert r.alarm is None, r.alarm
         assert longest[1] * cfg.sample_time_s > 20.0, longest
 
 

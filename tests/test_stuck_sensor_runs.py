@@ -36,7 +36,7 @@ def test_a_stuck_encoder_stops_the_run_before_the_beam_is_15_deg_away(sensor):
 def test_a_stuck_tacho_ends_a_dry_run_with_exit_1_and_a_recorded_fault(tmp_path):
     path = tmp_path / "stuck.mcap"
     code, _, err = cli("dry-run", SIM1, "--backend",
-                       "inproc://fake?mode=lockstep&stuck=tacho_tail&stuck_at_s=5",
+                       "inproc://fake?mode=lockstep&stuck=tacho_tail&stuck_at_s=2",
                        *sets("scenario.duration_s=40"), "-o", str(path))
     assert code == 1
     assert "run failed: sensor fault at t = " in err and "tacho_tail looks stuck" in err

@@ -39,10 +39,14 @@ class EstimatorArrays(PerPoint):
         controller's nominal model (``nominal``).
     sample_time_s : float
         The tick (s), common to the batch.
+    thrust : NominalArrays, optional
+        The nominal model of every point, for the thrust accelerations ``g1 rho1`` the
+        thrust-gain estimate scales; needed when the points adapt it (``thrust_gain_rate``:
+        the batch key says whether they do, all or none).
     """
 
     def __init__(self, estimators: Sequence[TrmsEstimator], accel: PlantArrays | NominalArrays,
-                 sample_time_s: float):
+                 sample_time_s: float, thrust: NominalArrays | None = None):
         self.n = n = len(estimators)
         e = estimators
         self.model = accel
@@ -61,6 +65,19 @@ class EstimatorArrays(PerPoint):
         self.x = np.zeros((6, n))
         self.d = np.zeros((2, n))
         self.u_prev = np.zeros((2, n))
+        self.adapt = bool(e[0].adapt)
+        if self.adapt:
+            if thrust is None:
+                raise ValueError("points that adapt the thrust gain need the thrust model")
+            self.thrust = thrust
+            self.GRTS = pair([q._grts[0] for q in e], [q._grts[1] for q in e])
+            self.TLO = pair([q._theta_lo for q in e], [q._theta_lo for q in e])
+            self.THI = pair([q._theta_hi for q in e], [q._theta_hi for q in e])
+            self.theta = np.zeros((2, n))
+            self.B = np.zeros((2, n))
+            # The regressor's filter: the observer's error dynamics driven by B.
+            for name in ("FA", "FR", "FD", "FW", "FP", "FT", "BF"):
+                setattr(self, name, np.zeros((2, n)))
         for name in ("ACC", "PA", "PR", "PU", "NU", "T2", "F1", "G1", "RHO", "F3", "G3"):
             setattr(self, name, np.zeros((2, n)))
 
@@ -84,6 +101,12 @@ class EstimatorArrays(PerPoint):
             model.evaluate(x, self.F1, self.G1, self.RHO, self.F3, self.G3)
             _mul(self.G1, self.RHO, ACC)
             _add(self.F1, ACC, ACC)          # f + g rho
+        if self.adapt:
+            B = self.B
+            self.thrust.evaluate(x, self.F1, self.G1, self.RHO, self.F3, self.G3)
+            _mul(self.G1, self.RHO, B)       # b = g1 rho1
+            _mul(self.theta, B, T2)
+            _add(ACC, T2, ACC)               # a + theta b
         _add(ACC, d, ACC)                    # tot = a + d
         _mul(x[2:4], Ts, PA)
         _add(x[0:2], PA, PA)
@@ -114,6 +137,38 @@ class EstimatorArrays(PerPoint):
         _add(PR, T2, x[2:4])
         _mul(self.K2, NU, T2)
         _add(d, T2, d)
+        if self.adapt:
+            # The filtered regressor: w = b - dv, pa = ea + Ts er + 0.5 Ts Ts w,
+            # pr = er + Ts w, dv += K2 pa, (ea, er) = (pa - K0 pa, pr - K1 pa),
+            # bf = dv + K1 pa / Ts.
+            FA, FR, FD, FW, FP, FT, BF = (self.FA, self.FR, self.FD, self.FW, self.FP, self.FT,
+                                          self.BF)
+            _sub(self.B, FD, FW)
+            _mul(FR, Ts, FP)
+            _add(FA, FP, FP)
+            _mul(FW, self.C2, FT)
+            _add(FP, FT, FP)                 # pa
+            _mul(FW, Ts, FW)
+            _add(FR, FW, FW)                 # pr
+            _mul(self.K2, FP, FT)
+            _add(FD, FT, FD)                 # dv + K2 pa
+            _mul(self.K0, FP, FT)
+            _sub(FP, FT, FA)                 # pa - K0 pa
+            _mul(self.K1, FP, FT)
+            _sub(FW, FT, FR)                 # pr - K1 pa
+            _div(FT, Ts, FT)
+            _add(FD, FT, BF)                 # dv + K1 pa / Ts
+            # theta + grts bf (d + K1 nu / Ts), projected on [lo, hi] (scalar order: the
+            # products left to right, the clip as its two comparisons).
+            _mul(self.K1, NU, T2)
+            _div(T2, Ts, T2)
+            _add(d, T2, T2)
+            _mul(self.GRTS, BF, PA)
+            _mul(PA, T2, PA)
+            _add(self.theta, PA, PA)
+            np.copyto(self.theta, PA)
+            np.copyto(self.theta, self.TLO, where=PA < self.TLO)
+            np.copyto(self.theta, self.THI, where=PA > self.THI)
         np.copyto(up, u_in_effect)
 
 

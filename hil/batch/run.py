@@ -56,10 +56,10 @@ def batch_key(cfg: Config) -> tuple:
 
     The key holds the tick count and rate, the RK4 substeps, ideal sensors, whether there is
     tacho noise, the controller's switches (observer, integrator, observer input, saturation
-    compensation), the estimator's model and dead band on/off (without ideal sensors), the
-    monitor's decimation (or off), whether the reference is a sinusoid, and the kinds of the
-    nominal and the true rotor maps (with a polynomial's length). Disturbance events and the
-    reference's values are per point.
+    compensation), the estimator's model, dead band and thrust-gain estimate on/off (without
+    ideal sensors), the monitor's decimation (or off), whether the reference is a sinusoid,
+    and the kinds of the nominal and the true rotor maps (with a polynomial's length).
+    Disturbance events and the reference's values are per point.
 
     Parameters
     ----------
@@ -88,7 +88,8 @@ def batch_key(cfg: Config) -> tuple:
         ("controller", c["kind"], build.backstepping_structure(cfg),
          *((c["observer_input"], bool(c["saturation_compensation"]))
            if c["kind"] in BACKSTEPPING_KINDS else ())),
-        ("estimator", None if ideal else (e["model"], e["deadband_counts"] > 0.0)),
+        ("estimator", None if ideal else (e["model"], e["deadband_counts"] > 0.0,
+                                          any(e["thrust_gain_rate"]))),
         ("monitor", int(m["decimation"]) if m["enabled"] and not ideal else None),
         ("sinusoid_reference", cfg["scenario.reference.kind"] == "sinusoid"),
         ("rotors", rotors(build.plant_params(cfg, check=False)),
@@ -271,7 +272,9 @@ class _Batch:
         if not self.ideal:
             model = (PlantArrays(nominal) if cfg0["estimator.model"] == "full"
                      else NominalArrays(nominal))
-            self.est = EstimatorArrays([build.estimator(c) for c in cfgs], model, self.Ts)
+            ests = [build.estimator(c) for c in cfgs]
+            self.est = EstimatorArrays(ests, model, self.Ts,
+                                       NominalArrays(nominal) if ests[0].adapt else None)
             monitors = [build.monitor(c) for c in cfgs]
             if monitors[0] is not None:
                 self.monitor = MonitorArrays(monitors, PlantArrays(nominal))

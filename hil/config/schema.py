@@ -214,8 +214,9 @@ SCHEMA: dict = {
         "A2": Vector([4.0, 4.0], "A2 (1/s), yaw and pitch", positive=False),
         "A3": Vector([10.0, 10.0], "A3 (1/s), yaw and pitch", positive=False),
         "Lambda2": Vector([1.0, 1.0], "Lambda2 (1/s^2), yaw and pitch", positive=False),
-        "mu": Vector([20.0, 20.0], "observer gain mu of eq. 78 (1/s), yaw and pitch (one number "
-                     "for both)", positive=False),
+        "mu": Vector([0.1, 20.0], "observer gain mu of eq. 78 (1/s), yaw and pitch (one number "
+                     "for both); the paper's is 20 on both, the yaw's is kept below its crossover "
+                     "(docs/controller.md, the tail-map case)", positive=False),
         "gamma": Number(10.0, "command-filter cut-off (rad/s), eq. 79"),
         "pid": {
             "kp": Vector([1.08, 0.0], "kind pid: proportional gain (V/rad), yaw and pitch; "
@@ -259,6 +260,10 @@ SCHEMA: dict = {
                                   "innovation inside it is quantisation, not news", lo=0),
         "tacho_blend_per_s": Number(1.0, "pull of the rotor-voltage estimate towards the "
                                     "tacho reading (1/s); 0 = model only", lo=0),
+        "thrust_gain_rate": Vector([2.0, 0.0], "adaptation rate (s^3/rad^2) of the estimated "
+                                   "thrust-gain ratio of the tail and main rotor maps "
+                                   "(docs/controller.md, the tail-map case); 0 = the model's map",
+                                   lo=0),
     },
     "sensors": {
         "ideal": Bool(False, "hand the controller the true plant state (simulate only)"),
