@@ -21,11 +21,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from benchmarks.bench_recording import _percentiles_us
+from benchmarks.bench_recording import _percentiles_us, timed_hook_run
 from hil.build import load_config
-from hil.runtime.backends import open_backend
-from hil.runtime.runner import Runner
-from hil.tick_topics import CONTROL, SAMPLE, TickLogger, open_run_recording
+from hil.tick_topics import CONTROL, SAMPLE, open_run_recording
 
 ROOT = Path(__file__).resolve().parents[1]
 CLIENT = Path(__file__).with_name("foxglove_client.py")
@@ -105,7 +103,6 @@ def _record_us_per_tick(watch: bool, seconds: int = 15, changes: bool = False) -
     # the rig's 20 ms ends a rehearsal at random.
     cfg = load_config(CONFIG, [f"scenario.duration_s={seconds}", "runtime.watchdog_ms=100",
                                "runtime.max_consecutive_lost_samples=100"])
-    spent: list[int] = []
     client = None
     with tempfile.TemporaryDirectory() as d:
         rec, _ = open_run_recording(cfg, "bench", "inproc free-run", Path(d) / "rt.mcap",
@@ -114,26 +111,11 @@ def _record_us_per_tick(watch: bool, seconds: int = 15, changes: bool = False) -
             if watch:
                 client = _client(rec.live_url)
                 _subscribed(client)  # before the loop starts
-            clock = time.perf_counter_ns
-            hook = TickLogger(rec, time.time_ns(), round(cfg.sample_time_s * 1e9)).runner_hook(
-                clock())
-
-            def on_tick(*args):
-                t0 = clock()
-                hook(*args)
-                spent.append(clock() - t0)
-
-            backend = open_backend("inproc://emulator?mode=free-run", cfg)
-            try:
-                res = Runner(cfg, backend.transport, on_tick=on_tick).run()
-            finally:
-                backend.close()
+            spent = timed_hook_run(cfg, rec)
         finally:
             rec.close()
             if client is not None:
                 seen = json.loads(client.communicate(timeout=60)[0])
-        if res.failure is not None:
-            raise RuntimeError(f"the benchmark run failed: {res.failure}")
     out = {**_percentiles_us(spent), "ticks": len(spent)}
     if client is not None:
         out["client_messages"] = seen["messages"]

@@ -60,28 +60,36 @@ def record_bytes_per_tick() -> dict:
     return {"value": max(sizes.values()), **sizes}
 
 
+def timed_hook_run(cfg, rec) -> list[int]:
+    """Run ``cfg`` against the in-process free-running emulator, recording to ``rec``; the
+    ns the recording hook took at each tick. Raises ``RuntimeError`` if the run failed."""
+    spent: list[int] = []
+    clock = time.perf_counter_ns
+    hook = TickLogger(rec, time.time_ns(), round(cfg.sample_time_s * 1e9)).runner_hook(clock())
+
+    def on_tick(*args):
+        t0 = clock()
+        hook(*args)
+        spent.append(clock() - t0)
+
+    backend = open_backend("inproc://emulator?mode=free-run", cfg)
+    try:
+        res = Runner(cfg, backend.transport, on_tick=on_tick).run()
+    finally:
+        backend.close()
+    if res.failure is not None:
+        raise RuntimeError(f"the benchmark run failed: {res.failure}")
+    return spent
+
+
 def record_us_per_tick() -> dict:
     cfg = load_config(CONFIG, ["scenario.duration_s=20"])
-    spent: list[int] = []
     with tempfile.TemporaryDirectory() as d:
         rec, _ = open_run_recording(cfg, "bench", "inproc free-run", Path(d) / "rt.mcap")
-        clock = time.perf_counter_ns
-        hook = TickLogger(rec, time.time_ns(), round(cfg.sample_time_s * 1e9)).runner_hook(
-            clock())
-
-        def on_tick(*args):
-            t0 = clock()
-            hook(*args)
-            spent.append(clock() - t0)
-
-        backend = open_backend("inproc://emulator?mode=free-run", cfg)
         try:
-            res = Runner(cfg, backend.transport, on_tick=on_tick).run()
+            spent = timed_hook_run(cfg, rec)
         finally:
-            backend.close()
             rec.close()
-        if res.failure is not None:
-            raise RuntimeError(f"the benchmark run failed: {res.failure}")
     return {**_percentiles_us(spent), "ticks": len(spent)}
 
 
