@@ -280,14 +280,17 @@ def estimator(cfg: Config) -> TrmsEstimator:
 
 def thrust_accel(p):
     """``x -> (g1 rho1)``: the beam accelerations (rad/s^2) the nominal model's rotor thrusts
-    give (eq. 72's ``g1(x) rho1(x3)``), which the estimator's thrust-gain estimate scales."""
-    _, s2, s3 = trms_steps(p, TrmsGains())
-    g1, rho1 = s2.g, s3.y
+    give (eq. 72's ``g1(x) rho1(x3)``), which the estimator's thrust-gain estimate scales.
+    The arithmetic of ``hil.trms_control.trms_steps``' ``g1`` and ``rho1`` in one call (it runs
+    every tick)."""
+    D, E, F = p.D, p.E, p.F
+    lt, g_pitch = p.l_t, p.l_m / p.J_v
+    thrust_t, thrust_m = p.tail.thrust, p.main.thrust
+    sin, cos = math.sin, math.cos
 
     def b(x):
-        g = g1(0.0, x, None, p)
-        r = rho1(x)
-        return g[0] * r[0], g[1] * r[1]
+        s, c = sin(x[1]), cos(x[1])
+        return (lt * c / (D * s * s + E * c * c + F)) * thrust_t(x[4]), g_pitch * thrust_m(x[5])
 
     return b
 

@@ -219,21 +219,21 @@ class TrmsEstimator:
                 # observer sees it (its error dynamics driven by b: the same filter on both,
                 # so that their product does not change sign above the bandwidth), projected
                 # on the range.
-                th, b, grts, Ts, f = st.theta, st.b, self._grts, self.Ts, st.filt
+                # A rotor whose rate is 0 keeps theta 0 exactly: its filter is not run.
+                th, b, f, Ts = st.theta, st.b, st.filt, self.Ts
                 lo, hi = self._theta_lo, self._theta_hi
-                bf = [0.0, 0.0]
-                for j in (0, 1):
-                    ea, er, dv = f[j]
+                for j, grt, nu_j in ((0, self._grts[0], nu_h), (1, self._grts[1], nu)):
+                    if not grt:
+                        continue
+                    fj = f[j]
+                    ea, er, dv = fj
                     w = b[j] - dv
                     pa = ea + Ts * er + 0.5 * Ts * Ts * w
                     pr = er + Ts * w
                     dv = dv + k2 * pa
-                    f[j] = [pa - k0 * pa, pr - k1 * pa, dv]
-                    bf[j] = dv + k1 * pa / Ts
-                t = th[0] + grts[0] * bf[0] * (d[0] + k1 * nu_h / Ts)
-                th[0] = lo if t < lo else (hi if t > hi else t)
-                t = th[1] + grts[1] * bf[1] * (d[1] + k1 * nu / Ts)
-                th[1] = lo if t < lo else (hi if t > hi else t)
+                    fj[0], fj[1], fj[2] = pa - k0 * pa, pr - k1 * pa, dv
+                    t = th[j] + grt * (dv + k1 * pa / Ts) * (d[j] + k1 * nu_j / Ts)
+                    th[j] = lo if t < lo else (hi if t > hi else t)
         st.predicted = None
         st.u_prev = [u_in_effect[0], u_in_effect[1]]
         return list(x)
