@@ -104,13 +104,7 @@ def load_experiment(path: str) -> Experiment:
         Not a trms-hil recording, a topic or field missing, or too little data (exit 2).
     """
     rec, cfg, notes = load_recording(path)
-    s, _ = paired_columns(rec)
-    info = rec.topics.get("/trms/sample")
-    have_fields = {name for name, _ in (info.fields or ())} if info else set()
-    lacking = [f for f in SAMPLE_FIELDS if f not in have_fields]
-    if lacking:
-        raise ConfigError(str(path), f"the /trms/sample topic lacks {', '.join(lacking)}: "
-                          "identification needs the applied inputs, the angles and the tachos")
+    s, _ = paired_columns(rec)  # load_recording checked the topics' fields
     tick = s["tick"].astype(np.int64)
     if len(tick) < 2:
         raise ConfigError(str(path), f"{len(tick)} samples: nothing to identify from")

@@ -280,7 +280,6 @@ def fit(experiments: Sequence[Experiment], keys: Sequence[FitKey], start: TrmsPa
     results = {k.key: ParameterResult(k.key, get(start, k), get(start, k)) for k in keys}
     active = list(keys)
     notes: list[str] = []
-    params = start
     groups: list[list[str]] = []
     correlations: list[tuple[str, str, float]] = []
     evaluations = 0
@@ -361,7 +360,6 @@ def fit(experiments: Sequence[Experiment], keys: Sequence[FitKey], start: TrmsPa
                         f"its 95 % interval is ±{100 * rel:.1f} % of the value (above "
                         f"{100 * opts.max_relative_ci:g} %)")
                     undetermined.append(k)
-        params = prob.params(sol.x)
         if not undetermined:
             break
         for k in undetermined:
@@ -369,7 +367,6 @@ def fit(experiments: Sequence[Experiment], keys: Sequence[FitKey], start: TrmsPa
         active = [k for k in active if k not in undetermined]
         notes.append("held at their starting values and fitted again without them: "
                      + ", ".join(k.key for k in undetermined))
-        params = with_values(start, active, [results[k.key].value for k in active])
     fitted = [k for k in keys if results[k.key].fitted]
     params = with_values(start, fitted, [results[k.key].value for k in fitted])
     out = FitResult(parameters=[results[k.key] for k in keys], params=params, start=start,
